@@ -1,0 +1,1 @@
+"""bpy operators of skyaddon: thin wrappers that gather inputs, call kernels/ and update Blender data."""

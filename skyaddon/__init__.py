@@ -1,0 +1,1 @@
+"""The Blender side of skyaddon: properties, panels, scene assembly and the batch CLI."""
