@@ -1,0 +1,83 @@
+"""Load the repository as a real Blender extension inside the test process.
+
+Blender imports an extension folder ``<repo dir>/skyaddon`` as the package
+``bl_ext.<repo module>.skyaddon``; only then do the add-on's relative imports
+(``from ..kernels import sky``) and ``bpy.utils.extension_path_user`` work.  Tests do the
+same: a temporary extension repository (``source="USER"``, custom directory) holds a
+symlink ``skyaddon`` -> the repository root, and ``addon_utils.enable`` imports it.
+
+``conftest.py`` points ``BLENDER_USER_RESOURCES`` at a throw-away folder before ``bpy`` is
+imported, so the repository entry and the extension's user cache never touch the real
+user configuration.
+
+Use::
+
+    from addon_helpers import enable_addon, disable_addon, reset_scene
+    root = enable_addon()          # module bl_ext.skyaddon_test.skyaddon
+    root.skyaddon.sky_world.bake_and_apply_sky(bpy.context.scene)
+"""
+import importlib
+import os
+import pathlib
+import sys
+import tempfile
+
+import bpy
+import addon_utils
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+REPO_MODULE = "skyaddon_test"
+EXTENSION_ID = "skyaddon"
+PACKAGE = f"bl_ext.{REPO_MODULE}.{EXTENSION_ID}"
+
+_state = {"repo_dir": None}
+
+
+def _repository():
+    """The temporary extension repository (created once per process)."""
+    repos = bpy.context.preferences.extensions.repos
+    for repo in repos:
+        if repo.module == REPO_MODULE:
+            return repo
+    if _state["repo_dir"] is None:
+        repo_dir = tempfile.mkdtemp(prefix="skyaddon-test-extrepo-")
+        os.symlink(REPO_ROOT, os.path.join(repo_dir, EXTENSION_ID), target_is_directory=True)
+        _state["repo_dir"] = repo_dir
+    return repos.new(name=REPO_MODULE, module=REPO_MODULE,
+                     custom_directory=_state["repo_dir"], source="USER")
+
+
+def enable_addon():
+    """Enable the add-on as an extension and return its root package module."""
+    _repository()
+    errors = []
+    module = addon_utils.enable(PACKAGE, default_set=True, handle_error=errors.append)
+    if errors:
+        raise errors[0]
+    if module is None:
+        raise RuntimeError(f"addon_utils.enable({PACKAGE!r}) returned None")
+    return module
+
+
+def disable_addon():
+    """Disable the add-on (its unregister() runs); the repository entry stays."""
+    errors = []
+    addon_utils.disable(PACKAGE, default_set=True, handle_error=errors.append)
+    if errors:
+        raise errors[0]
+
+
+def is_enabled():
+    module = sys.modules.get(PACKAGE)
+    return bool(module is not None and getattr(module, "__addon_enabled__", False))
+
+
+def addon_module(name):
+    """A submodule of the loaded add-on, e.g. ``addon_module("skyaddon.sky_world")``."""
+    return importlib.import_module(f"{PACKAGE}.{name}")
+
+
+def reset_scene():
+    """An empty file (no objects, worlds or lights); the add-on stays enabled."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return bpy.context.scene
