@@ -1,0 +1,202 @@
+"""The headless command line of skyaddon: ``blender -c skyaddon render ...``.
+
+The same :func:`main` serves the three headless entry points, which all end in
+:func:`skyaddon.pipeline.run`:
+
+* ``blender -c skyaddon render --scene skyline-sunset --quality preview --out out/``
+  (registered with ``bpy.utils.register_cli_command`` by :func:`register_cli`);
+* ``python -m skyaddon render ...`` with the ``bpy`` module (``skyaddon/__main__.py``);
+* ``blender -b file.blend -P skyaddon/batch_render.py -- render ...`` for an existing .blend.
+
+``main`` never raises and never calls ``sys.exit``: it returns 0 on success and a
+non-zero code with a one-line ``skyaddon: error: <reason>`` on stderr otherwise
+(2 for a bad command line, 1 for a failure while working), because Blender's
+``-c`` turns the return value into the process exit status.
+"""
+import argparse
+import sys
+
+import bpy
+
+CLI_COMMAND_ID = "skyaddon"
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+_cli_handle = None
+
+
+class UsageError(Exception):
+    """A command line that cannot be run; the message names the offending option."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so Blender's process is never killed."""
+
+    def error(self, message):
+        raise UsageError(message)
+
+    def exit(self, status=0, message=None):
+        if message:
+            print(message, file=sys.stderr, end="")
+        raise _HelpExit(status)
+
+
+class _HelpExit(Exception):
+    def __init__(self, status):
+        super().__init__(status)
+        self.status = status
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+def _float(text):
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def parse_frames(text):
+    """Sun elevations (degrees) of a sweep from ``--frames``.
+
+    ``"20,10,5"`` lists them; ``"START:STOP:COUNT"`` spaces COUNT elevations evenly
+    from START to STOP inclusive (``"20:-4:7"`` = 20, 16, ..., -4 degrees).
+    """
+    text = text.strip()
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            count = int(count)
+            start, stop = float(start), float(stop)
+            if count < 1:
+                raise ValueError
+            if count == 1:
+                return [start]
+            return [start + (stop - start) * i / (count - 1) for i in range(count)]
+        values = [float(part) for part in text.split(",") if part.strip()]
+        if not values:
+            raise ValueError
+        return values
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected sun elevations in degrees as 'E1,E2,...' or 'START:STOP:COUNT', got {text!r}"
+        ) from None
+
+
+def build_parser():
+    parser = _Parser(
+        prog="skyaddon",
+        description="Headless skyaddon: build or open a scene, bake sky and clouds, render with Cycles.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    commands.required = True
+
+    render = commands.add_parser(
+        "render",
+        help="bake and render a built-in scene (or the open .blend) to PNG, EXR and JSON",
+        description="Bake the sky and the clouds, set up Cycles and render. Writes "
+                    "<name>.png, <name>.exr and <name>.json into --out.",
+    )
+    source = render.add_mutually_exclusive_group()
+    source.add_argument("--scene", metavar="NAME",
+                        help="built-in scene to build (see `skyaddon scenes`); default skyline-sunset, "
+                             "or the open .blend's scene with --blend")
+    source.add_argument("--blend", action="store_true",
+                        help="render the currently open .blend (what batch_render.py uses)")
+    render.add_argument("--quality", default="preview", metavar="NAME",
+                        help="quality preset of presets/quality (preview, final, reference)")
+    render.add_argument("--out", default="out", metavar="DIR", help="output folder (created if missing)")
+    render.add_argument("--name", metavar="BASENAME", help="output file name without extension "
+                                                           "(default: the scene name)")
+    render.add_argument("--device", default="CPU", type=str.upper, choices=("CPU", "GPU"),
+                        help="Cycles device; GPU picks OptiX, CUDA, HIP, Metal or oneAPI from Cycles' preferences")
+    render.add_argument("--width", type=_positive_int, metavar="PX", help="override the resolution width")
+    render.add_argument("--height", type=_positive_int, metavar="PX", help="override the resolution height")
+    render.add_argument("--samples", type=_positive_int, metavar="N", help="override the Cycles sample count")
+    render.add_argument("--frames", type=parse_frames, metavar="ELEVATIONS",
+                        help="sun sweep: one image per sun elevation in degrees, "
+                             "'E1,E2,...' or 'START:STOP:COUNT'")
+    render.add_argument("--sun-elevation", type=_float, metavar="DEG", help="override the sun elevation")
+    render.add_argument("--sun-azimuth", type=_float, metavar="DEG",
+                        help="override the sun azimuth (clockwise from north, as the Sun Position add-on)")
+    render.add_argument("--voxel-size", type=_float, metavar="M",
+                        help="override every cloud's voxel size in metres")
+    render.add_argument("--no-clouds", action="store_true", help="render without clouds")
+    render.add_argument("--camera", choices=("scene", "panorama"), default="scene",
+                        help="'panorama' swaps in an equirectangular camera at the scene camera's place")
+    render.add_argument("--emissive-preview", action="store_true",
+                        help="the fast emissive self-lighting approximation of the clouds (biased)")
+    render.add_argument("--seed", type=int, default=None, help="override every cloud's noise seed")
+
+    commands.add_parser("scenes", help="list the built-in scenes")
+    return parser
+
+
+def parse_args(argv):
+    """Parse ``argv`` (without the program name) into a namespace; raises :class:`UsageError`."""
+    args = build_parser().parse_args(list(argv))
+    if args.command == "render":
+        if args.voxel_size is not None and not args.voxel_size > 0.0:
+            raise UsageError(f"--voxel-size must be > 0 metres, got {args.voxel_size:g}")
+    return args
+
+
+def main(argv=None):
+    """Run one command line; returns the process exit status (0 = success)."""
+    if argv is None:
+        argv = sys.argv[1:]
+    try:
+        args = parse_args(argv)
+    except _HelpExit as done:
+        return done.status
+    except UsageError as exc:
+        print(f"skyaddon: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    if args.command == "scenes":
+        from .scenes import list_scenes
+        for name in list_scenes():
+            print(name)
+        return EXIT_OK
+
+    from . import pipeline
+    try:
+        report = pipeline.run(pipeline.RenderRequest.from_args(args))
+    except pipeline.PipelineError as exc:
+        print(f"skyaddon: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    except Exception as exc:  # a bug or a Blender failure: still one line and a non-zero status
+        print(f"skyaddon: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    for path in report["outputs"]:
+        print(f"skyaddon: wrote {path}")
+    return EXIT_OK
+
+
+def _execute(argv):
+    """Callback of ``blender -c skyaddon ...``: Blender passes the arguments after the id."""
+    return main(list(argv))
+
+
+def register_cli():
+    """Make ``blender -c skyaddon ...`` available; called by ``registration.register``."""
+    global _cli_handle
+    if _cli_handle is None:
+        _cli_handle = bpy.utils.register_cli_command(CLI_COMMAND_ID, _execute)
+
+
+def unregister_cli():
+    """Undo :func:`register_cli`; safe to call when nothing is registered."""
+    global _cli_handle
+    if _cli_handle is not None:
+        bpy.utils.unregister_cli_command(_cli_handle)
+        _cli_handle = None
