@@ -14,9 +14,7 @@ import tempfile
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 _USER_RESOURCES = tempfile.mkdtemp(prefix="skyaddon-test-blender-user-")
-for _var in ("BLENDER_USER_RESOURCES", "BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS",
-             "BLENDER_USER_EXTENSIONS", "BLENDER_USER_DATAFILES"):
-    os.environ[_var] = os.path.join(_USER_RESOURCES, _var.lower())
+os.environ["BLENDER_USER_RESOURCES"] = _USER_RESOURCES
 os.environ.setdefault("SKYADDON_CACHE_DIR", os.path.join(_USER_RESOURCES, "cache"))
 
 import pytest  # noqa: E402
