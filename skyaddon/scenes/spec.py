@@ -1,0 +1,297 @@
+"""Scene descriptions of ``presets/scenes/*.toml``, parsed and validated (no bpy).
+
+A scene file names everything the default scenes need and nothing else: the sky
+settings, the procedural city, the camera and the clouds.  Lengths are metres,
+angles degrees; the sun azimuth is measured as Blender's Sun Position add-on does
+(clockwise from north, north = +Y, east = +X, so west = 270 degrees).
+
+Every error names the file and the field (``skyline-sunset.toml: city.height_max_m:
+must be >= city.height_min_m (12), got 5``) so a typo in a preset is found at once.
+"""
+import dataclasses
+import math
+import os
+import tomllib
+
+PRESET_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                          "presets", "scenes")
+
+
+class SceneSpecError(ValueError):
+    """A scene preset that is missing, unreadable or has an invalid field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SkySpec:
+    model: str = "spectral"              # "spectral" (kernels.sky physical model) or "preetham"
+    atmosphere: str = ""                 # kernels.atmosphere preset; "" = the add-on default
+    density_multipliers: tuple = ()      # ((species name, multiplier), ...)
+    turbidity: float = 3.0               # Preetham only
+    ground_albedo: float = 0.1
+    altitude_m: float = 0.0
+    sun_elevation_deg: float = 4.0
+    sun_azimuth_deg: float = 270.0
+
+
+@dataclasses.dataclass(frozen=True)
+class CitySpec:
+    seed: int = 0
+    blocks_x: int = 8                    # blocks along +X (across the view)
+    blocks_y: int = 5                    # blocks along +Y
+    block_size_m: float = 70.0
+    street_width_m: float = 18.0
+    lots_per_block: int = 2              # lots per block side (lots_per_block² buildings)
+    setback_m: float = 3.0               # gap between a building and its lot edge
+    height_min_m: float = 10.0
+    height_max_m: float = 280.0
+    downtown_radius_m: float = 250.0     # tall buildings concentrate within this distance of a centre
+    downtown_centers_m: tuple = ((0.0, 0.0),)  # city-local (x, y) of the tall clusters
+    tier_probability: float = 0.5        # chance that a tall building (> 100 m) gets a narrower top tier
+    center_m: tuple = (0.0, 0.0)
+    rotation_z_deg: float = 0.0
+    river_width_m: float = 0.0           # 0 = no river; else a water strip on the camera side
+    lit_window_fraction: float = 0.0     # windows glowing (twilight); 0 = none
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraSpec:
+    location_m: tuple = (0.0, -1500.0, 30.0)
+    look_at_m: tuple = (0.0, 0.0, 150.0)
+    focal_length_mm: float = 35.0
+    sensor_width_mm: float = 36.0
+    clip_end_m: float = 200000.0
+
+
+@dataclasses.dataclass(frozen=True)
+class CloudSpec:
+    preset: str
+    location_m: tuple
+    size_m: float = 800.0
+    seed: int = 0
+    voxel_size_m: float = 0.0            # 0 = the add-on's default for the quality level
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneSpec:
+    name: str
+    description: str
+    sky: SkySpec
+    city: CitySpec
+    camera: CameraSpec
+    clouds: tuple
+    source_path: str = ""
+
+    def with_sun(self, elevation_deg=None, azimuth_deg=None):
+        """A copy with the sun moved (``None`` keeps a value)."""
+        sky = self.sky
+        if elevation_deg is not None:
+            sky = dataclasses.replace(sky, sun_elevation_deg=_check_range(
+                "sky.sun_elevation_deg", float(elevation_deg), -90.0, 90.0, self.name))
+        if azimuth_deg is not None:
+            sky = dataclasses.replace(sky, sun_azimuth_deg=float(azimuth_deg) % 360.0)
+        return dataclasses.replace(self, sky=sky)
+
+    def without_clouds(self):
+        return dataclasses.replace(self, clouds=())
+
+    def to_dict(self):
+        """JSON-serialisable form (what the pipeline writes into its report)."""
+        return dataclasses.asdict(self)
+
+
+def list_scenes(preset_dir=PRESET_DIR):
+    """Names of the built-in scenes (the ``presets/scenes/*.toml`` file stems), sorted."""
+    if not os.path.isdir(preset_dir):
+        return []
+    return sorted(f[:-5] for f in os.listdir(preset_dir) if f.endswith(".toml"))
+
+
+def load_scene_spec(name, preset_dir=PRESET_DIR):
+    """Parse and validate the built-in scene ``name``; raises :class:`SceneSpecError`."""
+    known = list_scenes(preset_dir)
+    if name not in known:
+        raise SceneSpecError(f"scene: unknown scene {name!r}; known scenes: {', '.join(known) or 'none'}")
+    path = os.path.join(preset_dir, name + ".toml")
+    try:
+        with open(path, "rb") as handle:
+            data = tomllib.load(handle)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise SceneSpecError(f"{os.path.basename(path)}: cannot read: {exc}") from None
+    return parse_scene_spec(data, label=os.path.basename(path), source_path=path, default_name=name)
+
+
+# --- validation helpers -------------------------------------------------------------------
+
+def _fail(label, field, message):
+    raise SceneSpecError(f"{label}: {field}: {message}")
+
+
+def _check_range(field, value, low, high, label):
+    if not (low <= value <= high) or math.isnan(value):
+        _fail(label, field, f"must be within [{low:g}, {high:g}], got {value:g}")
+    return value
+
+
+class _Table:
+    """One TOML table; every read checks the type and records which keys were used."""
+
+    def __init__(self, data, prefix, label):
+        if not isinstance(data, dict):
+            _fail(label, prefix.rstrip("."), f"expected a table, got {type(data).__name__}")
+        self.data, self.prefix, self.label, self.used = data, prefix, label, set()
+
+    def field(self, key):
+        return self.prefix + key
+
+    def number(self, key, default, *, low=-math.inf, high=math.inf, low_open=False):
+        self.used.add(key)
+        value = self.data.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(self.label, self.field(key), f"expected a number, got {value!r}")
+        value = float(value)
+        if math.isnan(value) or math.isinf(value):
+            _fail(self.label, self.field(key), f"must be finite, got {value}")
+        if low_open and not value > low:
+            _fail(self.label, self.field(key), f"must be > {low:g}, got {value:g}")
+        if not low_open and value < low or value > high:
+            _fail(self.label, self.field(key), f"must be within [{low:g}, {high:g}], got {value:g}")
+        return value
+
+    def integer(self, key, default, *, low=-2**62, high=2**62):
+        self.used.add(key)
+        value = self.data.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(self.label, self.field(key), f"expected a whole number, got {value!r}")
+        if not low <= value <= high:
+            _fail(self.label, self.field(key), f"must be within [{low}, {high}], got {value}")
+        return value
+
+    def string(self, key, default, *, choices=None):
+        self.used.add(key)
+        value = self.data.get(key, default)
+        if not isinstance(value, str):
+            _fail(self.label, self.field(key), f"expected a string, got {value!r}")
+        if choices is not None and value not in choices:
+            _fail(self.label, self.field(key), f"must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def vector(self, key, default, length):
+        self.used.add(key)
+        value = self.data.get(key, default)
+        if (not isinstance(value, (list, tuple)) or len(value) != length
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            _fail(self.label, self.field(key), f"expected {length} numbers, got {value!r}")
+        if any(math.isnan(v) or math.isinf(v) for v in value):
+            _fail(self.label, self.field(key), f"must be finite, got {value!r}")
+        return tuple(float(v) for v in value)
+
+    def table(self, key):
+        self.used.add(key)
+        return _Table(self.data.get(key, {}), self.prefix + key + ".", self.label)
+
+    def finish(self):
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            _fail(self.label, self.field(unknown[0]), "unknown field (check the spelling)")
+
+
+def _centers(table, label):
+    table.used.add("downtown_centers_m")
+    value = table.data.get("downtown_centers_m", [[0.0, 0.0]])
+    field = table.field("downtown_centers_m")
+    if not isinstance(value, list) or not value:
+        _fail(label, field, f"expected a non-empty list of [x, y] pairs, got {value!r}")
+    centers = []
+    for pair in value:
+        if (not isinstance(pair, list) or len(pair) != 2
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                       for v in pair)):
+            _fail(label, field, f"expected [x, y] pairs of finite numbers, got {pair!r}")
+        centers.append((float(pair[0]), float(pair[1])))
+    return tuple(centers)
+
+
+def parse_scene_spec(data, *, label="scene", source_path="", default_name=""):
+    """Validate a parsed TOML document into a :class:`SceneSpec`."""
+    root = _Table(data, "", label)
+    name = root.string("name", default_name)
+    if not name:
+        _fail(label, "name", "must not be empty")
+    description = root.string("description", "")
+
+    sky_t = root.table("sky")
+    multipliers_t = sky_t.table("density_multipliers")
+    multipliers = tuple(sorted(
+        (species, multipliers_t.number(species, 1.0, low=0.0, high=1000.0))
+        for species in list(multipliers_t.data)))
+    multipliers_t.finish()
+    sky = SkySpec(
+        model=sky_t.string("model", "spectral", choices=("spectral", "preetham")),
+        atmosphere=sky_t.string("atmosphere", ""),
+        density_multipliers=multipliers,
+        turbidity=sky_t.number("turbidity", 3.0, low=1.0, high=20.0),
+        ground_albedo=sky_t.number("ground_albedo", 0.1, low=0.0, high=1.0),
+        altitude_m=sky_t.number("altitude_m", 0.0, low=0.0, high=100000.0),
+        sun_elevation_deg=sky_t.number("sun_elevation_deg", 4.0, low=-90.0, high=90.0),
+        sun_azimuth_deg=sky_t.number("sun_azimuth_deg", 270.0, low=-360.0, high=360.0) % 360.0,
+    )
+    sky_t.finish()
+
+    city_t = root.table("city")
+    height_min = city_t.number("height_min_m", 10.0, low=1.0, high=2000.0)
+    city = CitySpec(
+        seed=city_t.integer("seed", 0, low=0),
+        blocks_x=city_t.integer("blocks_x", 8, low=1, high=200),
+        blocks_y=city_t.integer("blocks_y", 5, low=1, high=200),
+        block_size_m=city_t.number("block_size_m", 70.0, low=1.0, high=10000.0),
+        street_width_m=city_t.number("street_width_m", 18.0, low=0.0, high=1000.0),
+        lots_per_block=city_t.integer("lots_per_block", 2, low=1, high=10),
+        setback_m=city_t.number("setback_m", 3.0, low=0.0, high=100.0),
+        height_min_m=height_min,
+        height_max_m=city_t.number("height_max_m", 280.0, low=height_min, high=2000.0),
+        downtown_radius_m=city_t.number("downtown_radius_m", 250.0, low=0.0, low_open=True),
+        downtown_centers_m=_centers(city_t, label),
+        tier_probability=city_t.number("tier_probability", 0.5, low=0.0, high=1.0),
+        center_m=city_t.vector("center_m", (0.0, 0.0), 2),
+        rotation_z_deg=city_t.number("rotation_z_deg", 0.0, low=-360.0, high=360.0),
+        river_width_m=city_t.number("river_width_m", 0.0, low=0.0, high=100000.0),
+        lit_window_fraction=city_t.number("lit_window_fraction", 0.0, low=0.0, high=1.0),
+    )
+    if city.block_size_m / city.lots_per_block <= 2.0 * city.setback_m:
+        _fail(label, "city.setback_m", f"leaves no building: lots are {city.block_size_m / city.lots_per_block:g} m "
+                                       f"wide, setback {city.setback_m:g} m on each side")
+    city_t.finish()
+
+    camera_t = root.table("camera")
+    camera = CameraSpec(
+        location_m=camera_t.vector("location_m", CameraSpec.location_m, 3),
+        look_at_m=camera_t.vector("look_at_m", CameraSpec.look_at_m, 3),
+        focal_length_mm=camera_t.number("focal_length_mm", 35.0, low=1.0, high=5000.0),
+        sensor_width_mm=camera_t.number("sensor_width_mm", 36.0, low=1.0, high=200.0),
+        clip_end_m=camera_t.number("clip_end_m", 200000.0, low=1.0, high=1e9),
+    )
+    if camera.location_m == camera.look_at_m:
+        _fail(label, "camera.look_at_m", "must differ from camera.location_m")
+    camera_t.finish()
+
+    root.used.add("clouds")
+    clouds_data = data.get("clouds", [])
+    if not isinstance(clouds_data, list):
+        _fail(label, "clouds", "expected an array of tables ([[clouds]])")
+    clouds = []
+    for index, entry in enumerate(clouds_data):
+        cloud_t = _Table(entry, f"clouds[{index}].", label)
+        preset = cloud_t.string("preset", "cumulus-humilis")
+        if not preset:
+            _fail(label, cloud_t.field("preset"), "must not be empty")
+        clouds.append(CloudSpec(
+            preset=preset,
+            location_m=cloud_t.vector("location_m", None, 3),
+            size_m=cloud_t.number("size_m", 800.0, low=0.0, low_open=True),
+            seed=cloud_t.integer("seed", 0, low=0),
+            voxel_size_m=cloud_t.number("voxel_size_m", 0.0, low=0.0),
+        ))
+        cloud_t.finish()
+    root.finish()
+    return SceneSpec(name=name, description=description, sky=sky, city=city, camera=camera,
+                     clouds=tuple(clouds), source_path=source_path)
