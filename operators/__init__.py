@@ -1,1 +1,14 @@
-"""bpy operators of skyaddon: thin wrappers that gather inputs, call kernels/ and update Blender data."""
+"""bpy operators of skyaddon: thin wrappers that gather inputs, call kernels/ and update Blender data.
+
+Each is undoable (``{'REGISTER', 'UNDO'}``), shows ``window_manager.progress_*`` on long
+work and reports every failure with ``self.report``; the work itself lives in
+``skyaddon/sky_world.py``, ``cloud_objects.py`` and ``render_setup.py`` so the headless
+pipeline runs exactly the same code.
+"""
+from .add_cloud import SKYADDON_OT_add_cloud
+from .bake_clouds import SKYADDON_OT_bake_clouds
+from .bake_sky import SKYADDON_OT_bake_sky
+from .setup_render import SKYADDON_OT_setup_render
+
+CLASSES = (SKYADDON_OT_bake_sky, SKYADDON_OT_add_cloud, SKYADDON_OT_bake_clouds,
+           SKYADDON_OT_setup_render)

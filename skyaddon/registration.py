@@ -1,14 +1,45 @@
-"""Registers every class of the add-on, in dependency order, and undoes it exactly."""
+"""Registers every class of the add-on, in dependency order, and undoes it exactly.
+
+Order: property groups (the operators and panels read them), the scene/object pointer
+properties, operators, panels, then the headless CLI command.  ``unregister`` undoes
+exactly what was done, backwards, so a half-failed register still unregisters cleanly
+and enabling/disabling twice in a row leaves nothing behind.
+"""
 import bpy
 
-_CLASSES = []
+from . import cli, panels, properties
+from ..operators import CLASSES as OPERATOR_CLASSES
+
+_done = []   # undo actions, in the order they were done
+
+
+def _register_class(cls):
+    bpy.utils.register_class(cls)
+    _done.append(lambda: bpy.utils.unregister_class(cls))
 
 
 def register():
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
+    if _done:
+        return
+    try:
+        for cls in properties.CLASSES:
+            _register_class(cls)
+        properties.register_properties()
+        _done.append(properties.unregister_properties)
+        for cls in (*OPERATOR_CLASSES, *panels.CLASSES):
+            _register_class(cls)
+        cli.register_cli()
+        _done.append(cli.unregister_cli)
+    except Exception:
+        unregister()
+        raise
 
 
 def unregister():
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+    while _done:
+        _done.pop()()
+
+
+def registered_classes():
+    """Every bpy class the add-on registers (for tests and docs)."""
+    return (*properties.CLASSES, *OPERATOR_CLASSES, *panels.CLASSES)

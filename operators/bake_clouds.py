@@ -1,0 +1,31 @@
+"""Bake Clouds: every cloud proxy -> OpenVDB density (cached) -> Volume object + material."""
+import bpy
+
+from ..skyaddon import cloud_objects
+from ._common import progress_bar, report_failure
+
+
+class SKYADDON_OT_bake_clouds(bpy.types.Operator):
+    """Bake every cloud metaball of the scene into a density volume"""
+    bl_idname = "skyaddon.bake_clouds"
+    bl_label = "Bake Clouds"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and hasattr(context.scene, "skyaddon")
+
+    def execute(self, context):
+        if not cloud_objects.cloud_proxies(context.scene):
+            self.report({"WARNING"}, "Bake Clouds: the scene has no clouds; use Add Cloud first")
+            return {"CANCELLED"}
+        try:
+            with progress_bar(context) as progress:
+                results = cloud_objects.bake_and_apply_clouds(context, progress=progress)
+        except Exception as exc:
+            return report_failure(self, "Bake Clouds", exc)
+        reused = sum(1 for r in results if r["reused_cache"])
+        voxels = sum(r["active_voxel_count"] for r in results)
+        self.report({"INFO"}, f"Bake Clouds: {len(results)} cloud(s), {reused} from cache, "
+                              f"{voxels} active voxels")
+        return {"FINISHED"}

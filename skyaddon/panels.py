@@ -1,0 +1,147 @@
+"""The Sky panels: the same four sections in the 3D Viewport sidebar (tab "Sky") and in
+World properties — Sky, Sun, Clouds and Render — each with its bake button and status.
+
+The draw functions only read properties and name operators; all work is in the
+operators.  ``draw_*`` take a layout and a context so tests can run them against a
+recording stand-in (``wm.call_panel`` crashes in background mode).
+"""
+import bpy
+
+from . import cloud_objects, sky_world
+
+STATUS_TEXT = {
+    "BAKED": ("Baked", "CHECKMARK"),
+    "OUT_OF_DATE": ("Out of date", "ERROR"),
+    "MISSING_FILE": ("Missing file", "ERROR"),
+    "NOT_BAKED": ("Not baked", "INFO"),
+}
+
+
+def _status(layout, status):
+    text, icon = STATUS_TEXT[status]
+    layout.label(text=text, icon=icon)
+
+
+def draw_sky(layout, context):
+    settings = context.scene.skyaddon
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    col.prop(settings, "sky_model")
+    if settings.sky_model == "PHYSICAL":
+        col.prop(settings, "atmosphere_preset")
+        sub = col.column(align=True)
+        sub.prop(settings, "air_density")
+        sub.prop(settings, "aerosol_density")
+        sub.prop(settings, "ozone_density")
+        col.prop(settings, "ground_albedo")
+    else:
+        col.prop(settings, "turbidity")
+    col.prop(settings, "altitude_m")
+    col.prop(settings, "texture_size")
+    if settings.texture_size == "EXPLICIT":
+        col.prop(settings, "texture_width")
+    row = layout.row()
+    row.operator("skyaddon.bake_sky", icon="WORLD")
+    _status(row, sky_world.sky_status(context.scene))
+
+
+def draw_sun(layout, context):
+    settings = context.scene.skyaddon
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    col.prop(settings, "sun_source")
+    if settings.sun_source == "LAMP":
+        col.prop(settings, "sun_lamp")
+    else:
+        col.prop(settings, "sun_elevation_deg")
+        col.prop(settings, "sun_azimuth_deg")
+    sun = sky_world.find_sky_sun()
+    if sun is not None and sun.type == "LIGHT":
+        box = layout.box()
+        box.label(text=f"{sun.name}: {sun.data.energy:.1f} W/m²", icon="LIGHT_SUN")
+        box.prop(sun.data, "color")
+        box.prop(sun.data, "angle")
+
+
+def draw_clouds(layout, context):
+    scene = context.scene
+    settings = scene.skyaddon
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    col.prop(settings, "cloud_preset")
+    col.prop(settings, "cloud_base_m")
+    col.prop(settings, "cloud_size_m")
+    col.prop(settings, "cloud_voxel_size_m")
+    col.prop(settings, "cloud_phase")
+    layout.operator("skyaddon.add_cloud", icon="ADD")
+    proxies = cloud_objects.cloud_proxies(scene)
+    if not proxies:
+        layout.label(text="No clouds: Add Cloud places one above the 3D cursor")
+    for proxy in proxies:
+        box = layout.box()
+        row = box.row()
+        row.label(text=proxy.name, icon="META_DATA")
+        _status(row, cloud_objects.cloud_status(proxy))
+        cloud = proxy.skyaddon_cloud
+        box.prop(cloud, "preset")
+        box.prop(cloud, "seed")
+        box.prop(cloud, "voxel_size_m")
+        box.prop(cloud, "density_scale")
+    row = layout.row()
+    row.enabled = bool(proxies)
+    row.operator("skyaddon.bake_clouds", icon="OUTLINER_OB_VOLUME")
+
+
+def draw_render(layout, context):
+    settings = context.scene.skyaddon
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    col.prop(settings, "quality")
+    col.prop(settings, "emissive_preview")
+    layout.operator("skyaddon.setup_render", icon="RENDER_STILL")
+    col = layout.column()
+    col.prop(context.scene.view_settings, "exposure")
+
+
+SECTIONS = (
+    ("sky", "Sky", draw_sky),
+    ("sun", "Sun", draw_sun),
+    ("clouds", "Clouds", draw_clouds),
+    ("render", "Render Quality", draw_render),
+)
+
+
+def _panel_class(space, key, label, draw_function, order):
+    """One panel class for a section in the viewport sidebar or World properties."""
+    if space == "VIEW3D":
+        attrs = {"bl_space_type": "VIEW_3D", "bl_region_type": "UI", "bl_category": "Sky"}
+    else:
+        attrs = {"bl_space_type": "PROPERTIES", "bl_region_type": "WINDOW",
+                 "bl_context": "world"}
+
+    def draw(self, context):
+        draw_function(self.layout, context)
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and hasattr(context.scene, "skyaddon")
+
+    attrs.update({
+        "bl_idname": f"{space}_PT_skyaddon_{key}",
+        "bl_label": label if space == "VIEW3D" or key != "sky" else "Sky Addon",
+        "bl_order": order,
+        "bl_options": set() if key in ("sky", "sun") else {"DEFAULT_CLOSED"},
+        "draw": draw,
+        "poll": poll,
+        "draw_section": staticmethod(draw_function),
+    })
+    return type(f"{space}_PT_skyaddon_{key}", (bpy.types.Panel,), attrs)
+
+
+CLASSES = tuple(_panel_class(space, key, label, function, order)
+                for space in ("VIEW3D", "WORLD")
+                for order, (key, label, function) in enumerate(SECTIONS))

@@ -1,0 +1,208 @@
+"""The add-on's settings, saved in the .blend: ``scene.skyaddon`` and ``object.skyaddon_cloud``.
+
+Everything the bakes read lives here, so a saved file re-bakes to the same result.
+Units are in the names (``_m`` metres, ``_deg`` degrees, ``_um`` micrometres).  Preset
+names are strings (with a search list) rather than enums: an enum is stored as an index
+and would silently change meaning when presets are added or renamed.
+"""
+import math
+
+import bpy
+import mathutils
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty,
+                       PointerProperty, StringProperty)
+
+SKY_MODELS = [
+    ("PHYSICAL", "Physical (spectral)",
+     "Spectral single + multiple scattering through a layered atmosphere (Bruneton 2017)"),
+    ("PREETHAM", "Preetham",
+     "Analytic daylight model of Preetham et al. 1999 (turbidity only)"),
+]
+
+SUN_SOURCES = [
+    ("MANUAL", "Elevation / Azimuth", "Sun direction from the elevation and azimuth below"),
+    ("LAMP", "Sun Lamp", "Sun direction follows the rotation of a chosen sun lamp"),
+]
+
+QUALITY_LEVELS = [
+    ("preview", "Preview", "Fast look development: about 960x600, few samples, denoised"),
+    ("final", "Final", "1920x1200, enough samples and volume bounces for dense clouds"),
+    ("reference", "Reference", "Slow, converged: many samples and bounces, no clamping"),
+]
+
+TEXTURE_SIZES = [
+    ("AUTO", "Auto", "Sky texture width from the render quality preset"),
+    ("EXPLICIT", "Explicit", "Sky texture width given below (height is half the width)"),
+]
+
+CLOUD_PHASES = [
+    ("MIE", "Mie (droplets)",
+     "Cycles' Mie phase fit for water droplets of the given diameter (Volume Scatter)"),
+    ("HG", "Henyey-Greenstein",
+     "Principled Volume with a Henyey-Greenstein lobe of anisotropy g"),
+]
+
+DEFAULT_ATMOSPHERE = "earth"
+DEFAULT_CLOUD_PRESET = "cumulus-humilis"
+
+
+def _atmosphere_names(_self, _context, edit_text):
+    from ..kernels import atmosphere
+    return [name for name in atmosphere.list_presets() if edit_text.lower() in name.lower()]
+
+
+def _cloud_preset_names(_self, _context, edit_text):
+    from ..kernels import clouds
+    return [name for name in clouds.list_cloud_presets() if edit_text.lower() in name.lower()]
+
+
+def _is_sun_lamp(_self, obj):
+    return obj.type == "LIGHT" and obj.data.type == "SUN"
+
+
+class SkyAddonSceneSettings(bpy.types.PropertyGroup):
+    """Sky, sun, quality and cloud defaults of one scene (``scene.skyaddon``)."""
+
+    # --- sky -------------------------------------------------------------------------
+    sky_model: EnumProperty(name="Sky Model", items=SKY_MODELS, default="PHYSICAL")
+    atmosphere_preset: StringProperty(
+        name="Atmosphere", default=DEFAULT_ATMOSPHERE, search=_atmosphere_names,
+        description="Atmosphere preset of the physical model (presets/atmosphere/*.toml)")
+    air_density: FloatProperty(
+        name="Air", default=1.0, min=0.0, max=1000.0, soft_max=10.0,
+        description="Multiplier of the air (Rayleigh) number density")
+    aerosol_density: FloatProperty(
+        name="Aerosols", default=1.0, min=0.0, max=1000.0, soft_max=10.0,
+        description="Multiplier of the aerosol (Mie) number density; haze")
+    ozone_density: FloatProperty(
+        name="Ozone", default=1.0, min=0.0, max=1000.0, soft_max=10.0,
+        description="Multiplier of the ozone number density (blue of twilight)")
+    turbidity: FloatProperty(
+        name="Turbidity", default=3.0, min=1.7, max=10.0,
+        description="Preetham turbidity: 2 = very clear, 10 = hazy (the model's fitted range)")
+    ground_albedo: FloatProperty(
+        name="Ground Albedo", default=0.3, min=0.0, max=1.0, subtype="FACTOR",
+        description="Lambertian albedo of the ground under the atmosphere")
+    altitude_m: FloatProperty(
+        name="Observer Altitude", default=0.0, min=0.0, max=100000.0, soft_max=20000.0,
+        unit="LENGTH", description="Height of the camera above sea level in metres")
+
+    # --- sun -------------------------------------------------------------------------
+    sun_source: EnumProperty(name="Sun From", items=SUN_SOURCES, default="MANUAL")
+    sun_elevation_deg: FloatProperty(
+        name="Elevation", default=8.0, min=-20.0, max=90.0,
+        description="Angle of the sun's centre above the horizon in degrees")
+    sun_azimuth_deg: FloatProperty(
+        name="Azimuth", default=270.0, min=0.0, max=360.0,
+        description="Compass direction of the sun in degrees, clockwise from north "
+                    "(+Y is north, +X east, as Blender's Sun Position add-on); 270 = west")
+    sun_lamp: PointerProperty(
+        name="Sun Lamp", type=bpy.types.Object, poll=_is_sun_lamp,
+        description="Sun lamp whose rotation gives the sun direction (its -Z axis points "
+                    "away from the sun)")
+
+    # --- baking / quality ------------------------------------------------------------
+    quality: EnumProperty(name="Quality", items=QUALITY_LEVELS, default="preview")
+    texture_size: EnumProperty(name="Texture Size", items=TEXTURE_SIZES, default="AUTO")
+    texture_width: IntProperty(
+        name="Width", default=1024, min=16, max=16384,
+        description="Width of the equirectangular sky texture in pixels (height = width/2)")
+    emissive_preview: BoolProperty(
+        name="Emissive Clouds (fast preview)", default=False,
+        description="The seed project's approximation: clouds glow by themselves instead of "
+                    "being lit by many volume bounces. Fast, not physical")
+
+    # --- cloud defaults --------------------------------------------------------------
+    cloud_preset: StringProperty(
+        name="Cloud Preset", default=DEFAULT_CLOUD_PRESET, search=_cloud_preset_names,
+        description="Cloud preset used by Add Cloud (presets/clouds/*.toml)")
+    cloud_base_m: FloatProperty(
+        name="Cloud Base", default=1500.0, min=0.0, max=20000.0, unit="LENGTH",
+        description="Altitude of a new cloud's base in metres")
+    cloud_size_m: FloatProperty(
+        name="Cloud Size", default=800.0, min=1.0, max=50000.0, unit="LENGTH",
+        description="Footprint width of a new cloud in metres")
+    cloud_voxel_size_m: FloatProperty(
+        name="Voxel Size", default=10.0, min=0.01, max=1000.0, unit="LENGTH",
+        description="Voxel size of a new cloud's density grid in metres")
+    cloud_phase: EnumProperty(name="Phase Function", items=CLOUD_PHASES, default="MIE")
+
+    # --- bake state (written by the bakes, read by the panel) ------------------------
+    sky_baked_hash: StringProperty(name="Baked Sky Hash", default="", options={"HIDDEN"})
+    sky_baked_path: StringProperty(name="Baked Sky File", default="", subtype="FILE_PATH",
+                                   options={"HIDDEN"})
+
+
+class SkyAddonCloudSettings(bpy.types.PropertyGroup):
+    """Per-cloud settings on the metaball proxy (``object.skyaddon_cloud``)."""
+
+    is_cloud: BoolProperty(name="Is Cloud", default=False,
+                           description="This metaball is a skyaddon cloud proxy")
+    preset: StringProperty(name="Preset", default=DEFAULT_CLOUD_PRESET,
+                           search=_cloud_preset_names,
+                           description="Cloud preset giving noise and medium settings")
+    seed: IntProperty(name="Seed", default=0, min=0,
+                      description="Seed of the cloud's noise (different shapes, same preset)")
+    voxel_size_m: FloatProperty(name="Voxel Size", default=10.0, min=0.01, max=1000.0,
+                                unit="LENGTH",
+                                description="Voxel size of the density grid in metres")
+    size_m: FloatProperty(name="Size", default=800.0, min=0.01, unit="LENGTH",
+                          description="Footprint width the cloud was added with (scales "
+                                      "the preset's noise wavelengths with the object)")
+    density_scale: FloatProperty(name="Density", default=1.0, min=0.0, max=100.0,
+                                 soft_max=10.0,
+                                 description="Multiplier of the preset's peak extinction")
+    volume_object: PointerProperty(name="Volume", type=bpy.types.Object,
+                                   description="The baked Volume object of this cloud")
+    baked_hash: StringProperty(name="Baked Hash", default="", options={"HIDDEN"})
+    baked_path: StringProperty(name="Baked File", default="", subtype="FILE_PATH",
+                               options={"HIDDEN"})
+
+
+CLASSES = (SkyAddonSceneSettings, SkyAddonCloudSettings)
+
+
+def register_properties():
+    bpy.types.Scene.skyaddon = PointerProperty(type=SkyAddonSceneSettings)
+    bpy.types.Object.skyaddon_cloud = PointerProperty(type=SkyAddonCloudSettings)
+
+
+def unregister_properties():
+    del bpy.types.Object.skyaddon_cloud
+    del bpy.types.Scene.skyaddon
+
+
+def scene_settings(context_or_scene):
+    """``(scene, scene.skyaddon)`` from a Context or a Scene."""
+    scene = getattr(context_or_scene, "scene", None)
+    if scene is None or not isinstance(context_or_scene, bpy.types.Context):
+        scene = context_or_scene
+    if not isinstance(scene, bpy.types.Scene):
+        raise TypeError(f"context_or_scene: expected a bpy Context or Scene, got {scene!r}")
+    return scene, scene.skyaddon
+
+
+def sun_angles_from_direction(direction, sun_direction):
+    """(elevation_deg, azimuth_deg) of a unit vector toward the sun.
+
+    ``sun_direction`` is ``kernels.sky.sun_direction``; the azimuth's axes are read from
+    it (azimuth 0 and 90 degrees on the horizon) so this inverse always matches the
+    kernel's convention.
+    """
+    x, y, z = (float(c) for c in direction)
+    norm = math.sqrt(x * x + y * y + z * z)
+    if not norm > 0.0:
+        raise ValueError("sun_lamp: the lamp's rotation gives no direction")
+    x, y, z = x / norm, y / norm, z / norm
+    elevation = math.degrees(math.asin(max(-1.0, min(1.0, z))))
+    north = sun_direction(0.0, 0.0)
+    east = sun_direction(0.0, 90.0)
+    azimuth = math.degrees(math.atan2(x * east[0] + y * east[1], x * north[0] + y * north[1]))
+    return elevation, azimuth % 360.0
+
+
+def lamp_sun_direction(lamp_object):
+    """World-space unit vector toward the sun for a sun lamp (it shines along its -Z)."""
+    axis = lamp_object.matrix_world.to_3x3() @ mathutils.Vector((0.0, 0.0, 1.0))
+    axis.normalize()
+    return tuple(axis)

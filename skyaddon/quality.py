@@ -1,0 +1,145 @@
+"""Render quality levels: ``presets/quality/<name>.toml``, validated into a frozen record.
+
+Each preset has the sections ``[render]``, ``[light_paths]``, ``[view]``, ``[sky]`` and
+``[clouds]``; every key is required, typed and range-checked, and unknown keys are
+refused, so a typo in a preset fails loudly with the field's dotted name
+(``light_paths.volume_bounces``) instead of silently rendering with a default.
+This module does not import ``bpy``: the CLI validates ``--quality`` before Blender work.
+"""
+import dataclasses
+import os
+import tomllib
+
+PRESET_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                          "presets", "quality")
+
+# The view transforms of Blender 5.0's default OCIO config that suit an HDR sky.
+VIEW_TRANSFORMS = ("AgX", "Filmic", "Standard", "Khronos PBR Neutral", "Filmic Log", "Raw")
+
+
+@dataclasses.dataclass(frozen=True)
+class QualityPreset:
+    name: str
+    description: str
+    resolution_x: int
+    resolution_y: int
+    samples: int
+    adaptive_threshold: float        # Cycles noise threshold; 0 disables adaptive sampling
+    adaptive_min_samples: int
+    time_limit_s: float              # 0 = no limit
+    denoise: bool                    # OpenImageDenoise on the final render
+    max_bounces: int
+    diffuse_bounces: int
+    glossy_bounces: int
+    transmission_bounces: int
+    transparent_bounces: int
+    volume_bounces: int              # used only when the scene has clouds
+    clamp_direct: float              # 0 = no clamping
+    clamp_indirect: float
+    light_tree: bool
+    view_transform: str
+    look: str
+    sky_texture_width: int           # equirectangular width in pixels; height = width / 2
+    volume_clipping: float           # Volume data render clipping (Cycles drops σt below it)
+
+
+# (section, key, python type, minimum, maximum, QualityPreset field)
+_SCHEMA = (
+    ("render", "resolution_x", int, 4, 16384, "resolution_x"),
+    ("render", "resolution_y", int, 4, 16384, "resolution_y"),
+    ("render", "samples", int, 1, 1 << 24, "samples"),
+    ("render", "adaptive_threshold", float, 0.0, 1.0, "adaptive_threshold"),
+    ("render", "adaptive_min_samples", int, 0, 4096, "adaptive_min_samples"),
+    ("render", "time_limit_s", float, 0.0, 86400.0, "time_limit_s"),
+    ("render", "denoise", bool, None, None, "denoise"),
+    ("light_paths", "max_bounces", int, 0, 1024, "max_bounces"),
+    ("light_paths", "diffuse_bounces", int, 0, 1024, "diffuse_bounces"),
+    ("light_paths", "glossy_bounces", int, 0, 1024, "glossy_bounces"),
+    ("light_paths", "transmission_bounces", int, 0, 1024, "transmission_bounces"),
+    ("light_paths", "transparent_bounces", int, 0, 1024, "transparent_bounces"),
+    ("light_paths", "volume_bounces", int, 0, 1024, "volume_bounces"),
+    ("light_paths", "clamp_direct", float, 0.0, 1e6, "clamp_direct"),
+    ("light_paths", "clamp_indirect", float, 0.0, 1e6, "clamp_indirect"),
+    ("light_paths", "light_tree", bool, None, None, "light_tree"),
+    ("view", "view_transform", str, None, None, "view_transform"),
+    ("view", "look", str, None, None, "look"),
+    ("sky", "texture_width", int, 16, 16384, "sky_texture_width"),
+    ("clouds", "volume_clipping", float, 0.0, 1.0, "volume_clipping"),
+)
+
+
+class QualityError(ValueError):
+    """A quality preset that is missing, malformed or out of range; names the field."""
+
+
+def list_quality():
+    """Names of the quality presets, sorted."""
+    return sorted(f[:-5] for f in os.listdir(PRESET_DIR) if f.endswith(".toml"))
+
+
+def _check(value, section, key, kind, low, high, source):
+    field = f"{section}.{key}"
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise QualityError(f"{source}: {field} must be true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str) or not value:
+            raise QualityError(f"{source}: {field} must be a non-empty string, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise QualityError(f"{source}: {field} must be a number, got {value!r}")
+    if kind is int and not (isinstance(value, int) or float(value).is_integer()):
+        raise QualityError(f"{source}: {field} must be a whole number, got {value!r}")
+    value = kind(value)
+    if value != value or not (low <= value <= high):
+        raise QualityError(f"{source}: {field} must be in [{low}, {high}], got {value!r}")
+    return value
+
+
+def parse_quality(name, data, source="<data>"):
+    """A QualityPreset from a parsed TOML table; QualityError names any bad field."""
+    if not isinstance(data, dict):
+        raise QualityError(f"{source}: expected a TOML table")
+    known_sections = {s for s, *_ in _SCHEMA}
+    for section in data:
+        if section == "description":
+            continue
+        if section not in known_sections:
+            raise QualityError(f"{source}: unknown section or key {section!r}")
+        if not isinstance(data[section], dict):
+            raise QualityError(f"{source}: {section} must be a table [{section}]")
+        allowed = {k for s, k, *_ in _SCHEMA if s == section}
+        for key in data[section]:
+            if key not in allowed:
+                raise QualityError(f"{source}: unknown key {section}.{key}")
+    values = {"name": name, "description": str(data.get("description", name))}
+    for section, key, kind, low, high, field in _SCHEMA:
+        table = data.get(section, {})
+        if key not in table:
+            raise QualityError(f"{source}: missing {section}.{key}")
+        values[field] = _check(table[key], section, key, kind, low, high, source)
+    if values["view_transform"] not in VIEW_TRANSFORMS:
+        raise QualityError(f"{source}: view.view_transform must be one of {VIEW_TRANSFORMS}, "
+                           f"got {values['view_transform']!r}")
+    if values["max_bounces"] < max(values["diffuse_bounces"], values["glossy_bounces"],
+                                   values["transmission_bounces"]):
+        raise QualityError(f"{source}: light_paths.max_bounces must be at least the "
+                           "diffuse, glossy and transmission bounces")
+    return QualityPreset(**values)
+
+
+def load_quality(name):
+    """The validated preset ``presets/quality/<name>.toml``."""
+    if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
+        raise QualityError(f"quality: invalid preset name {name!r}")
+    path = os.path.join(PRESET_DIR, name + ".toml")
+    if not os.path.isfile(path):
+        raise QualityError(f"quality: unknown preset {name!r}; available: "
+                           f"{', '.join(list_quality())}")
+    try:
+        with open(path, "rb") as handle:
+            data = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise QualityError(f"{path}: not valid TOML: {exc}") from None
+    return parse_quality(name, data, source=path)

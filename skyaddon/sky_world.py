@@ -1,0 +1,435 @@
+"""Bake Sky: scene settings -> ``kernels.sky.bake_equirect`` -> EXR in the cache -> world + sun.
+
+The add-on owns exactly two data-blocks here, recognised by the custom property
+``skyaddon_role`` (not by name, so a user's own "Sky World" is never touched):
+
+* the world "Sky World": Environment Texture (equirectangular, world-space directions,
+  the kernel bakes the sky for the real sun direction so no extra rotation is needed)
+  -> Background (strength 1) -> World Output;
+* the sun lamp object "Sky Sun": Strength = the kernel's sun irradiance in W·m⁻²
+  (Cycles' sun strength is irradiance, ANCHORS "Cycles volumes"), Color = its
+  luminance-normalised colour, Angle = the sun's angular diameter, rotated so that its
+  -Z axis points away from the sun.
+
+Other worlds and lights are never edited or deleted.  When the scene used another world,
+that world stays in the file (a fake user keeps it from being purged on save) and the
+result says it was replaced as the scene's world.
+
+Baked files are named by a hash of every input, so a re-bake with nothing changed loads
+the cached EXR (plus a JSON sidecar with the sun, which the EXR cannot hold).
+"""
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+
+import bpy
+import mathutils
+import numpy as np
+
+from . import paths, properties
+from . import quality as quality_presets
+
+WORLD_NAME = "Sky World"
+SUN_NAME = "Sky Sun"
+ROLE_KEY = "skyaddon_role"
+WORLD_ROLE = "sky_world"
+SUN_ROLE = "sky_sun"
+WORKING_SPACE = "Linear Rec.709"
+
+# Rec. 709 / sRGB luminance weights (ITU-R BT.709-6, item 3.2): Y of linear Rec.709 RGB.
+REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+# Luminous efficacy at 555 nm, lm/W (CIE): turns the radiometric Y of the HDR into cd/m².
+LUMINOUS_EFFICACY_LM_PER_W = 683.0
+# Reinhard et al. 2002, "Photographic Tone Reproduction", eq. 2: the key value a = 0.18
+# maps the scene's average luminance to middle grey.  The sky's solid-angle mean stands
+# in for the scene average (the ground under it is lit by the same sky and sun).
+EXPOSURE_KEY = 0.18
+
+
+def _kernels_sky():
+    from ..kernels import sky
+    return sky
+
+
+def _find_role(collection, role):
+    for item in collection:
+        if item.get(ROLE_KEY) == role:
+            return item
+    return None
+
+
+def find_sky_world():
+    """The add-on's world, or None."""
+    return _find_role(bpy.data.worlds, WORLD_ROLE)
+
+
+def find_sky_sun():
+    """The add-on's sun lamp object, or None."""
+    return _find_role(bpy.data.objects, SUN_ROLE)
+
+
+def sun_direction_for(scene):
+    """World-space unit vector toward the sun from the scene's settings."""
+    settings = scene.skyaddon
+    sky = _kernels_sky()
+    if settings.sun_source == "LAMP":
+        lamp = settings.sun_lamp
+        if lamp is None:
+            raise ValueError("sun_lamp: 'Sun From' is 'Sun Lamp' but no lamp is chosen")
+        return np.asarray(properties.lamp_sun_direction(lamp), dtype=float)
+    return np.asarray(sky.sun_direction(settings.sun_elevation_deg, settings.sun_azimuth_deg),
+                      dtype=float)
+
+
+def texture_size(scene):
+    """(width, height) of the equirectangular texture: explicit, or the quality's width."""
+    settings = scene.skyaddon
+    if settings.texture_size == "EXPLICIT":
+        width = int(settings.texture_width)
+    else:
+        width = quality_presets.load_quality(settings.quality).sky_texture_width
+    if width < 16 or width % 2:
+        raise ValueError(f"texture_width: must be an even number >= 16, got {width}")
+    return width, width // 2
+
+
+def _preset_file_digest(folder, name):
+    """sha256 of ``presets/<folder>/<name>.toml`` if it exists (a preset edit re-bakes)."""
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        "presets", folder, name + ".toml")
+    if not os.path.isfile(path):
+        return None
+    with open(path, "rb") as handle:
+        return hashlib.sha256(handle.read()).hexdigest()
+
+
+def sky_inputs(scene):
+    """Every input of the sky bake as a JSON-serialisable dict (validated)."""
+    settings = scene.skyaddon
+    width, height = texture_size(scene)
+    sun_dir = sun_direction_for(scene)
+    inputs = {
+        "model": settings.sky_model,
+        "sun_direction": [round(float(c), 9) for c in sun_dir],
+        "width": width,
+        "height": height,
+        "altitude_m": round(float(settings.altitude_m), 6),
+        "working_space": WORKING_SPACE,
+    }
+    if settings.sky_model == "PHYSICAL":
+        from ..kernels import atmosphere
+        name = settings.atmosphere_preset
+        available = atmosphere.list_presets()
+        if name not in available:
+            raise ValueError(f"atmosphere_preset: unknown preset {name!r}; available: "
+                             f"{', '.join(available)}")
+        inputs["atmosphere"] = name
+        inputs["atmosphere_file_sha256"] = _preset_file_digest("atmosphere", name)
+        inputs["density_multipliers"] = {
+            "air": round(float(settings.air_density), 9),
+            "aerosol": round(float(settings.aerosol_density), 9),
+            "ozone": round(float(settings.ozone_density), 9),
+        }
+        inputs["ground_albedo"] = round(float(settings.ground_albedo), 9)
+    else:
+        inputs["turbidity"] = round(float(settings.turbidity), 9)
+    from .. import kernels
+    inputs["kernel_version"] = getattr(kernels, "KERNEL_VERSION", "0")
+    return inputs
+
+
+def inputs_hash(inputs):
+    """16 hex digits of sha256 over the canonical JSON of the inputs."""
+    text = json.dumps(inputs, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def build_model(inputs):
+    """The kernel model object (Atmosphere or Preetham) for ``sky_inputs``."""
+    if inputs["model"] == "PHYSICAL":
+        from ..kernels import atmosphere
+        model = atmosphere.load_preset(inputs["atmosphere"])
+        present = {species.name for species in model.species}
+        multipliers = {k: v for k, v in inputs["density_multipliers"].items() if k in present}
+        model = model.with_density_multipliers(multipliers)
+        return model.with_ground_albedo(inputs["ground_albedo"])
+    from ..kernels import preetham
+    return preetham.Preetham(inputs["turbidity"])
+
+
+def bake_arguments(scene):
+    """``(model, sun_dir, width, height, kwargs)`` exactly as Bake Sky calls the kernel."""
+    inputs = sky_inputs(scene)
+    kwargs = {"altitude_m": inputs["altitude_m"], "working_space": inputs["working_space"]}
+    return (build_model(inputs), np.asarray(inputs["sun_direction"], dtype=float),
+            inputs["width"], inputs["height"], kwargs)
+
+
+def solid_angle_mean_luminance(image):
+    """Mean luminance (cd/m²) of an equirectangular HDR over the upper hemisphere.
+
+    Each row of an equirectangular image covers the same azimuth range; its pixels'
+    solid angle is proportional to cos(latitude) (row centres at latitude
+    π/2 − (i + ½)π/H).  Y from linear Rec.709 RGB (BT.709 weights), times 683 lm/W
+    because the HDR holds radiometric Y in W·m⁻²·sr⁻¹ (kernels/colour convention).
+    """
+    image = np.asarray(image, dtype=np.float64)
+    height = image.shape[0]
+    latitude = math.pi / 2 - (np.arange(height) + 0.5) * math.pi / height
+    upper = latitude > 0
+    weights = np.cos(latitude[upper])
+    row_y = (image[upper] @ REC709_LUMINANCE).mean(axis=1)
+    mean_y = float((row_y * weights).sum() / weights.sum())
+    return mean_y * LUMINOUS_EFFICACY_LM_PER_W
+
+
+def exposure_from_luminance(mean_luminance_cd_m2):
+    """Film exposure in stops mapping the sky's mean luminance to the key (middle grey)."""
+    radiometric_y = mean_luminance_cd_m2 / LUMINOUS_EFFICACY_LM_PER_W
+    if not radiometric_y > 0.0:
+        return 0.0
+    return float(min(32.0, max(-32.0, math.log2(EXPOSURE_KEY / radiometric_y))))
+
+
+def _write_json_atomic(path, data):
+    folder = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            json.dump(data, handle, indent=2, sort_keys=True)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def _jsonable(value):
+    try:
+        json.dumps(value)
+        return value
+    except TypeError:
+        return repr(value)
+
+
+def _read_sidecar(json_path):
+    try:
+        with open(json_path, encoding="utf-8") as handle:
+            data = json.load(handle)
+        sun = data["sun"]
+        data["sun"] = {
+            "direction": [float(c) for c in sun["direction"]],
+            "irradiance_w_m2": float(sun["irradiance_w_m2"]),
+            "color_rgb": [float(c) for c in sun["color_rgb"]],
+            "angular_diameter_rad": float(sun["angular_diameter_rad"]),
+        }
+        float(data["mean_luminance_cd_m2"])
+        return data
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def bake_sky_file(scene, progress=None):
+    """Bake (or reuse) the sky EXR for ``scene``; returns the sidecar record + timings."""
+    t0 = time.perf_counter()
+    inputs = sky_inputs(scene)
+    digest = inputs_hash(inputs)
+    folder = paths.cache_dir("sky")
+    exr_path = os.path.join(folder, f"sky-{digest}.exr")
+    json_path = os.path.join(folder, f"sky-{digest}.json")
+    timings = {"inputs_s": time.perf_counter() - t0}
+
+    record = _read_sidecar(json_path) if os.path.isfile(exr_path) else None
+    if record is not None:
+        record["reused_cache"] = True
+        timings["bake_s"] = 0.0
+        timings["write_s"] = 0.0
+    else:
+        sky = _kernels_sky()
+        model = build_model(inputs)
+        width, height = inputs["width"], inputs["height"]
+        bytes_needed = width * height * 3 * 4 * 4   # image + kernel working copies, float32
+        if bytes_needed > 8 * 1024 ** 3:
+            raise MemoryError(f"texture_width: a {width}x{height} sky needs about "
+                              f"{bytes_needed} bytes, more than the 8 GiB allowed")
+        t1 = time.perf_counter()
+        bake = sky.bake_equirect(model, np.asarray(inputs["sun_direction"]), width, height,
+                                 altitude_m=inputs["altitude_m"],
+                                 working_space=inputs["working_space"], progress=progress)
+        timings["bake_s"] = time.perf_counter() - t1
+        image = np.asarray(bake.image, dtype=np.float32)
+        if image.shape != (height, width, 3) or not np.all(np.isfinite(image)):
+            raise RuntimeError(f"kernels.sky.bake_equirect returned an invalid image "
+                               f"(shape {image.shape}, finite={bool(np.all(np.isfinite(image)))})")
+        t2 = time.perf_counter()
+        sky.write_exr(exr_path, image)
+        sun = bake.sun
+        record = {
+            "inputs": inputs,
+            "hash": digest,
+            "sun": {
+                "direction": [float(c) for c in sun.direction],
+                "irradiance_w_m2": float(sun.irradiance_w_m2),
+                "color_rgb": [float(c) for c in sun.color_rgb],
+                "angular_diameter_rad": float(sun.angular_diameter_rad),
+            },
+            "mean_luminance_cd_m2": solid_angle_mean_luminance(image),
+            "kernel_mean_luminance_cd_m2": _jsonable(
+                getattr(bake, "mean_luminance_cd_m2", None)),
+            "working_space": str(getattr(bake, "working_space", inputs["working_space"])),
+            "parameters": _jsonable(getattr(bake, "parameters", {})),
+        }
+        _write_json_atomic(json_path, record)
+        timings["write_s"] = time.perf_counter() - t2
+        record["reused_cache"] = False
+    record["image_path"] = exr_path
+    record["sidecar_path"] = json_path
+    record["hash"] = digest
+    record["timings_s"] = timings
+    return record
+
+
+def _colorspace_name(working_space):
+    names = {item.identifier for item in
+             bpy.types.ColorManagedInputColorspaceSettings.bl_rna.properties["name"].enum_items}
+    return working_space if working_space in names or not names else WORKING_SPACE
+
+
+def _load_image(exr_path, working_space):
+    abspath = os.path.abspath(exr_path)
+    for image in bpy.data.images:
+        if image.get(ROLE_KEY) == "sky_image" and \
+                os.path.abspath(bpy.path.abspath(image.filepath)) == abspath:
+            image.reload()
+            return image
+    image = bpy.data.images.load(abspath, check_existing=False)
+    image.name = "Sky " + os.path.basename(abspath)[4:12]
+    image[ROLE_KEY] = "sky_image"
+    try:
+        image.colorspace_settings.name = working_space
+    except TypeError:
+        image.colorspace_settings.name = WORKING_SPACE
+    return image
+
+
+def _build_world(image):
+    world = find_sky_world()
+    if world is None:
+        world = bpy.data.worlds.new(WORLD_NAME)
+        world[ROLE_KEY] = WORLD_ROLE
+    old_image = None
+    tree = world.node_tree
+    for node in tree.nodes:
+        if node.bl_idname == "ShaderNodeTexEnvironment" and node.image is not None:
+            old_image = node.image
+    tree.nodes.clear()
+    env = tree.nodes.new("ShaderNodeTexEnvironment")
+    env.name = env.label = "Sky Texture"
+    env.projection = "EQUIRECTANGULAR"
+    env.interpolation = "Linear"
+    env.image = image
+    env.location = (-300, 0)
+    background = tree.nodes.new("ShaderNodeBackground")
+    background.name = "Sky Background"
+    background.inputs["Strength"].default_value = 1.0
+    output = tree.nodes.new("ShaderNodeOutputWorld")
+    output.name = "World Output"
+    output.location = (300, 0)
+    tree.links.new(env.outputs["Color"], background.inputs["Color"])
+    tree.links.new(background.outputs["Background"], output.inputs["Surface"])
+    # Drop our previous sky image once nothing else uses it (the user's images stay).
+    if old_image is not None and old_image != image and old_image.get(ROLE_KEY) == "sky_image" \
+            and old_image.users == 0:
+        bpy.data.images.remove(old_image)
+    return world
+
+
+def _build_sun(scene, sun):
+    obj = find_sky_sun()
+    if obj is None:
+        light = bpy.data.lights.new(SUN_NAME, type="SUN")
+        obj = bpy.data.objects.new(SUN_NAME, light)
+        obj[ROLE_KEY] = SUN_ROLE
+    if scene.objects.get(obj.name) is None:
+        scene.collection.objects.link(obj)
+    light = obj.data
+    light.energy = sun["irradiance_w_m2"]
+    light.color = sun["color_rgb"]
+    light.angle = min(math.pi, sun["angular_diameter_rad"])
+    direction = mathutils.Vector(sun["direction"]).normalized()
+    obj.rotation_mode = "QUATERNION"
+    # A sun lamp shines along its local -Z, so +Z must point toward the sun.
+    obj.rotation_quaternion = direction.to_track_quat("Z", "Y")
+    obj.location = (0.0, 0.0, 10.0)
+    return obj
+
+
+def bake_and_apply_sky(context_or_scene, progress=None):
+    """Bake (or reuse) the sky and make "Sky World" + "Sky Sun" the scene's sky and sun.
+
+    ``progress(fraction, message)`` is forwarded to the kernel.  Returns a JSON-ready dict:
+    inputs, hash, image path, whether the cache was reused, the sun lamp values, the
+    exposure set, the world it replaced (kept in the file) and per-stage timings.
+    """
+    scene, settings = properties.scene_settings(context_or_scene)
+    t0 = time.perf_counter()
+    record = bake_sky_file(scene, progress=progress)
+    t1 = time.perf_counter()
+
+    image = _load_image(record["image_path"], record.get("working_space", WORKING_SPACE))
+    world = _build_world(image)
+    replaced_world = None
+    if scene.world is not None and scene.world != world:
+        replaced_world = scene.world.name
+        scene.world.use_fake_user = True
+    scene.world = world
+    sun_obj = _build_sun(scene, record["sun"])
+    warnings = []
+    if replaced_world:
+        warnings.append(f"'{replaced_world}' was replaced as the scene's world; it is kept "
+                        "in the file")
+    other_suns = [o.name for o in scene.objects if o.type == "LIGHT" and o.data.type == "SUN"
+                  and o != sun_obj and not o.hide_render]
+    if other_suns:
+        warnings.append("other sun lamps also light the scene: " + ", ".join(other_suns))
+
+    exposure = exposure_from_luminance(record["mean_luminance_cd_m2"])
+    scene.view_settings.exposure = exposure
+
+    settings.sky_baked_hash = record["hash"]
+    settings.sky_baked_path = record["image_path"]
+    timings = dict(record["timings_s"])
+    timings["apply_s"] = time.perf_counter() - t1
+    timings["total_s"] = time.perf_counter() - t0
+    return {
+        "inputs": record["inputs"] if "inputs" in record else sky_inputs(scene),
+        "hash": record["hash"],
+        "image_path": record["image_path"],
+        "reused_cache": record["reused_cache"],
+        "world": world.name,
+        "sun_object": sun_obj.name,
+        "sun": record["sun"],
+        "mean_luminance_cd_m2": record["mean_luminance_cd_m2"],
+        "exposure_ev": exposure,
+        "replaced_world": replaced_world,
+        "warnings": warnings,
+        "parameters": record.get("parameters", {}),
+        "timings_s": timings,
+    }
+
+
+def sky_status(scene):
+    """'NOT_BAKED', 'MISSING_FILE', 'OUT_OF_DATE' or 'BAKED' (for the panel)."""
+    settings = scene.skyaddon
+    if not settings.sky_baked_hash:
+        return "NOT_BAKED"
+    if not os.path.isfile(settings.sky_baked_path):
+        return "MISSING_FILE"
+    try:
+        current = inputs_hash(sky_inputs(scene))
+    except (ValueError, ImportError):
+        return "OUT_OF_DATE"
+    return "BAKED" if current == settings.sky_baked_hash else "OUT_OF_DATE"
