@@ -1,0 +1,141 @@
+"""Quality presets: validated with errors naming the field; applied to Cycles exactly."""
+import copy
+import tomllib
+
+import bpy
+import pytest
+from hypothesis import given, settings, strategies as st
+
+pytestmark = pytest.mark.blender
+
+from addon_helpers import addon_module, enable_addon, reset_scene  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def quality():
+    enable_addon()
+    return addon_module("skyaddon.quality")
+
+
+def _raw(quality, name):
+    with open(f"{quality.PRESET_DIR}/{name}.toml", "rb") as handle:
+        return tomllib.load(handle)
+
+
+def test_the_three_levels_exist_and_order_by_cost(quality):
+    assert quality.list_quality() == ["final", "preview", "reference"]
+    preview, final, reference = (quality.load_quality(n) for n in ("preview", "final", "reference"))
+    # The issue fixes the two published sizes.
+    assert (preview.resolution_x, preview.resolution_y) == (960, 600)
+    assert (final.resolution_x, final.resolution_y) == (1920, 1200)
+    # Each level spends at least as much as the one below it.
+    for lower, higher in ((preview, final), (final, reference)):
+        assert higher.samples > lower.samples
+        assert higher.volume_bounces >= lower.volume_bounces
+        assert higher.sky_texture_width >= lower.sky_texture_width
+    # The reference is unbiased by construction: no clamping, no denoiser.
+    assert reference.clamp_direct == reference.clamp_indirect == 0.0
+    assert not reference.denoise
+
+
+@pytest.mark.parametrize("section,key,bad,message", [
+    ("render", "samples", 0, "render.samples"),
+    ("render", "samples", 2.5, "render.samples"),
+    ("render", "denoise", "yes", "render.denoise"),
+    ("light_paths", "volume_bounces", -1, "light_paths.volume_bounces"),
+    ("light_paths", "clamp_indirect", float("nan"), "light_paths.clamp_indirect"),
+    ("view", "view_transform", "Flimic", "view.view_transform"),
+    ("sky", "texture_width", 8, "sky.texture_width"),
+])
+def test_bad_values_name_the_field(quality, section, key, bad, message):
+    data = copy.deepcopy(_raw(quality, "preview"))
+    data[section][key] = bad
+    with pytest.raises(quality.QualityError, match=message.replace(".", r"\.")):
+        quality.parse_quality("preview", data)
+
+
+def test_missing_and_unknown_keys_are_refused(quality):
+    data = copy.deepcopy(_raw(quality, "preview"))
+    del data["render"]["samples"]
+    with pytest.raises(quality.QualityError, match=r"missing render\.samples"):
+        quality.parse_quality("x", data)
+    data = copy.deepcopy(_raw(quality, "preview"))
+    data["render"]["sampels"] = 3
+    with pytest.raises(quality.QualityError, match=r"render\.sampels"):
+        quality.parse_quality("x", data)
+    with pytest.raises(quality.QualityError, match="unknown preset 'ultra'"):
+        quality.load_quality("ultra")
+    with pytest.raises(quality.QualityError, match="invalid preset name"):
+        quality.load_quality("../preview")
+
+
+@settings(max_examples=60, deadline=None)
+@given(samples=st.one_of(st.integers(-10, 10 ** 9), st.floats(allow_nan=True)),
+       bounces=st.integers(-5, 2000))
+def test_parse_accepts_exactly_the_valid_range(quality, samples, bounces):
+    data = copy.deepcopy(_raw(quality, "final"))
+    data["render"]["samples"] = samples
+    data["light_paths"]["volume_bounces"] = bounces
+    valid_samples = (not isinstance(samples, float) or samples.is_integer()) and \
+        samples == samples and 1 <= samples <= 1 << 24
+    valid = valid_samples and 0 <= bounces <= 1024
+    if valid:
+        preset = quality.parse_quality("final", data)
+        assert preset.samples == int(samples) and preset.volume_bounces == bounces
+    else:
+        with pytest.raises(quality.QualityError):
+            quality.parse_quality("final", data)
+
+
+def test_apply_quality_sets_cycles_and_drops_volume_bounces_without_clouds(quality):
+    render_setup = addon_module("skyaddon.render_setup")
+    scene = reset_scene()
+    for name in quality.list_quality():
+        preset = quality.load_quality(name)
+        result = render_setup.apply_quality(scene, name)
+        assert scene.render.engine == "CYCLES"
+        assert (scene.render.resolution_x, scene.render.resolution_y) == \
+            (preset.resolution_x, preset.resolution_y)
+        assert scene.cycles.samples == preset.samples
+        assert scene.cycles.use_denoising == preset.denoise
+        assert scene.cycles.use_light_tree == preset.light_tree
+        assert scene.cycles.max_bounces == preset.max_bounces
+        assert scene.cycles.sample_clamp_indirect == pytest.approx(preset.clamp_indirect)
+        assert scene.view_settings.view_transform == preset.view_transform
+        assert scene.cycles.volume_bounces == 0 and result["has_clouds"] is False
+        assert scene.skyaddon.quality == name
+        # With clouds the preset's bounces apply; the emissive preview uses a single one.
+        render_setup.apply_quality(scene, name, has_clouds=True)
+        assert scene.cycles.volume_bounces == preset.volume_bounces
+        render_setup.apply_quality(scene, name, has_clouds=True, emissive_preview=True)
+        assert scene.cycles.volume_bounces == 1
+
+
+def test_apply_quality_detects_clouds_from_volume_objects(quality):
+    render_setup = addon_module("skyaddon.render_setup")
+    scene = reset_scene()
+    volume = bpy.data.objects.new("Some Volume", bpy.data.volumes.new("Some Volume"))
+    scene.collection.objects.link(volume)
+    result = render_setup.apply_quality(scene, "preview")
+    assert result["has_clouds"] and scene.cycles.volume_bounces == \
+        quality.load_quality("preview").volume_bounces
+    volume.hide_render = True
+    assert render_setup.apply_quality(scene, "preview")["volume_bounces"] == 0
+
+
+def test_setup_render_operator_applies_and_reports_a_broken_preset(quality, monkeypatch,
+                                                                  tmp_path):
+    scene = reset_scene()
+    assert bpy.ops.skyaddon.setup_render(quality="final") == {"FINISHED"}
+    assert scene.render.resolution_x == 1920
+    # Without arguments it uses the scene's level.
+    scene.skyaddon.quality = "preview"
+    assert bpy.ops.skyaddon.setup_render() == {"FINISHED"}
+    assert scene.render.resolution_x == 960
+    # A broken preset file: the operator cancels with an ERROR report naming the field
+    # (bpy.ops turns ERROR reports into RuntimeError).
+    (tmp_path / "preview.toml").write_text("[render]\nsamples = 4\n")
+    monkeypatch.setattr(quality, "PRESET_DIR", str(tmp_path))
+    with pytest.raises(RuntimeError, match=r"Setup Render failed.*missing render\.resolution_x"):
+        bpy.ops.skyaddon.setup_render()
+    assert scene.render.resolution_x == 960   # nothing half-applied
