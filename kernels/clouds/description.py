@@ -1,0 +1,205 @@
+"""What a cloud is: its elements, its noise settings and its medium (all validated).
+
+Everything here is plain data; :mod:`.field` turns it into density.  Lengths are in
+metres once a description is placed; presets are written in a unit footprint and
+:meth:`CloudDescription.placed` scales every length (element sizes and noise
+wavelengths and amplitudes alike) so a preset keeps its look at any size.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Tuple
+
+from .elements import MetaElement
+
+
+def _number(value, field_name, *, minimum=None, maximum=None, strict_minimum=False, integer=False):
+    """Validated float (or int) with the field named in the error."""
+    if isinstance(value, bool) or value is None:
+        raise ValueError(f"{field_name} must be a number, got {value!r}")
+    try:
+        number = int(value) if integer else float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field_name} must be a number, got {value!r}") from exc
+    if integer and number != value:
+        raise ValueError(f"{field_name} must be an integer, got {value!r}")
+    if not integer and not math.isfinite(number):
+        raise ValueError(f"{field_name} must be finite, got {value!r}")
+    if minimum is not None:
+        if strict_minimum and number <= minimum:
+            raise ValueError(f"{field_name} must be > {minimum}, got {value!r}")
+        if not strict_minimum and number < minimum:
+            raise ValueError(f"{field_name} must be ≥ {minimum}, got {value!r}")
+    if maximum is not None and number > maximum:
+        raise ValueError(f"{field_name} must be ≤ {maximum}, got {value!r}")
+    return number
+
+
+MAX_OCTAVES = 12
+MAX_SIGMA_T_PER_M = 1.0e30
+"""σt above this would overflow float32 (3.4e38) once scaled by the falloff; refused."""
+
+
+@dataclass(frozen=True)
+class NoiseSettings:
+    """Turbulence and detail noise (see :mod:`.field` for how they enter the density).
+
+    Warp (domain displacement, :mod:`.warp`): ``warp_amplitude_m`` A (each displacement
+    component is bounded by A), ``warp_wavelength_m`` λ_w (lattice spacing of the coarse
+    noise grid), ``warp_octaves``.
+    Detail: fBm of gradient noise with ``octaves``, ``lacunarity``, ``gain`` at base
+    wavelength ``detail_wavelength_m``; Worley billows with ``worley_octaves`` at
+    ``worley_wavelength_m``; ``billow_mix`` ∈ [0, 1] blends them (0 = fBm only).
+    ``erosion`` ∈ [0, 2]: how much the detail eats the field near the edge (in units of
+    the threshold); ``density_modulation`` ∈ [0, 1]: how much it modulates σt inside.
+    """
+
+    warp_amplitude_m: float = 0.0
+    warp_wavelength_m: float = 1.0
+    warp_octaves: int = 2
+    detail_wavelength_m: float = 1.0
+    octaves: int = 6
+    lacunarity: float = 2.0
+    gain: float = 0.5
+    worley_wavelength_m: float = 1.0
+    worley_octaves: int = 2
+    billow_mix: float = 0.5
+    erosion: float = 0.0
+    density_modulation: float = 0.0
+
+    def __post_init__(self):
+        check = {
+            "warp_amplitude_m": dict(minimum=0.0),
+            "warp_wavelength_m": dict(minimum=0.0, strict_minimum=True),
+            "warp_octaves": dict(minimum=0, maximum=MAX_OCTAVES, integer=True),
+            "detail_wavelength_m": dict(minimum=0.0, strict_minimum=True),
+            "octaves": dict(minimum=0, maximum=MAX_OCTAVES, integer=True),
+            "lacunarity": dict(minimum=1.0, maximum=8.0),
+            "gain": dict(minimum=0.0, maximum=1.0),
+            "worley_wavelength_m": dict(minimum=0.0, strict_minimum=True),
+            "worley_octaves": dict(minimum=0, maximum=MAX_OCTAVES, integer=True),
+            "billow_mix": dict(minimum=0.0, maximum=1.0),
+            "erosion": dict(minimum=0.0, maximum=2.0),
+            "density_modulation": dict(minimum=0.0, maximum=1.0),
+        }
+        for name, rules in check.items():
+            object.__setattr__(self, name, _number(getattr(self, name), name, **rules))
+        if self.billow_mix > 0.0 and self.worley_octaves == 0 and self.uses_detail:
+            raise ValueError("worley_octaves must be ≥ 1 when billow_mix > 0")
+
+    @classmethod
+    def none(cls) -> "NoiseSettings":
+        """No warp, no detail: the bare metaball field (used by the analytic tests)."""
+        return cls(warp_amplitude_m=0.0, erosion=0.0, density_modulation=0.0)
+
+    @property
+    def uses_detail(self) -> bool:
+        return self.erosion > 0.0 or self.density_modulation > 0.0
+
+    def scaled(self, factor: float) -> "NoiseSettings":
+        """Every length multiplied by ``factor`` (placement of a unit-footprint preset)."""
+        return replace(
+            self,
+            warp_amplitude_m=self.warp_amplitude_m * factor,
+            warp_wavelength_m=self.warp_wavelength_m * factor,
+            detail_wavelength_m=self.detail_wavelength_m * factor,
+            worley_wavelength_m=self.worley_wavelength_m * factor,
+        )
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class CloudMedium:
+    """Optical properties of the cloud's medium.
+
+    ``sigma_t_max_per_m``: peak extinction coefficient σt (m⁻¹) reached deep inside; the
+    grid stores σt(p) ∈ [0, σt_max].  Cumulus cores: ~0.05 m⁻¹ (liquid water content
+    ~0.5 g m⁻³ with 10 µm effective radius: σt ≈ 3·LWC/(2·ρ_w·r_eff), Stephens 1978).
+    ``albedo``: single-scattering albedo (water droplets in the visible: ~0.999).
+    ``droplet_diameter_um``: for Cycles' Mie (HG + Draine fit) phase, 0–50 µm.
+    ``phase_g``: Henyey–Greenstein asymmetry for renderers without the Mie fit (~0.85).
+    """
+
+    sigma_t_max_per_m: float = 0.05
+    albedo: float = 0.999
+    droplet_diameter_um: float = 20.0
+    phase_g: float = 0.85
+
+    def __post_init__(self):
+        object.__setattr__(self, "sigma_t_max_per_m", _number(
+            self.sigma_t_max_per_m, "sigma_t_max_per_m", minimum=0.0, maximum=MAX_SIGMA_T_PER_M))
+        object.__setattr__(self, "albedo", _number(self.albedo, "albedo", minimum=0.0, maximum=1.0))
+        object.__setattr__(self, "droplet_diameter_um", _number(
+            self.droplet_diameter_um, "droplet_diameter_um", minimum=0.0, maximum=50.0))
+        object.__setattr__(self, "phase_g", _number(self.phase_g, "phase_g", minimum=-1.0, maximum=1.0))
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class CloudDescription:
+    """A cloud: meta elements (world space, metres), noise, medium and the field's
+    iso-level ``threshold`` (Blender's ``MetaBall.threshold``, default 0.6) and
+    ``edge_softness`` (field units; the e-folding of the density rise inside the
+    surface, :mod:`.field`).  ``name`` is informational (kept in the metadata)."""
+
+    elements: Tuple[MetaElement, ...]
+    noise: NoiseSettings = NoiseSettings()
+    medium: CloudMedium = CloudMedium()
+    threshold: float = 0.6
+    edge_softness: float = 0.3
+    name: str = "custom"
+
+    def __post_init__(self):
+        elements = tuple(self.elements) if self.elements is not None else ()
+        if not elements:
+            raise ValueError("elements must contain at least one MetaElement")
+        for index, element in enumerate(elements):
+            if not isinstance(element, MetaElement):
+                raise ValueError(f"elements[{index}] must be a MetaElement, got {type(element).__name__}")
+        if not any(not element.negative for element in elements):
+            raise ValueError("elements must contain at least one positive (non-negative) element")
+        object.__setattr__(self, "elements", elements)
+        if not isinstance(self.noise, NoiseSettings):
+            raise ValueError(f"noise must be a NoiseSettings, got {type(self.noise).__name__}")
+        if not isinstance(self.medium, CloudMedium):
+            raise ValueError(f"medium must be a CloudMedium, got {type(self.medium).__name__}")
+        object.__setattr__(self, "threshold", _number(
+            self.threshold, "threshold", minimum=0.0, maximum=10.0, strict_minimum=True))
+        object.__setattr__(self, "edge_softness", _number(
+            self.edge_softness, "edge_softness", minimum=1e-6, maximum=100.0))
+        object.__setattr__(self, "name", str(self.name))
+
+    def placed(self, center_m=(0.0, 0.0, 0.0), size_m: float = 800.0,
+               rotation_z_rad: float = 0.0) -> "CloudDescription":
+        """This description scaled by ``size_m`` about its origin, rotated by
+        ``rotation_z_rad`` about +Z (counter-clockwise seen from above) and moved so its
+        origin lands on ``center_m``.  Presets put their origin at the centre of the unit
+        footprint at cloud-base height, so ``center_m`` is the centre of the cloud base."""
+        scale = _number(size_m, "size_m", minimum=0.0, strict_minimum=True)
+        angle = _number(rotation_z_rad, "rotation_z_rad")
+        from .elements import _finite_vector
+        center = _finite_vector(center_m, 3, "center_m")
+        elements = tuple(e.transformed(scale, angle, center) for e in self.elements)
+        return replace(self, elements=elements, noise=self.noise.scaled(scale))
+
+    def with_medium(self, **changes) -> "CloudDescription":
+        return replace(self, medium=replace(self.medium, **changes))
+
+    def with_noise(self, **changes) -> "CloudDescription":
+        return replace(self, noise=replace(self.noise, **changes))
+
+    def to_dict(self) -> dict:
+        """JSON-ready form; the content hash is taken over exactly this."""
+        return {
+            "name": self.name,
+            "threshold": self.threshold,
+            "edge_softness": self.edge_softness,
+            "medium": self.medium.to_dict(),
+            "noise": self.noise.to_dict(),
+            "elements": [e.to_dict() for e in self.elements],
+        }

@@ -1,0 +1,130 @@
+"""Cloud presets (``presets/clouds/*.toml``) and hand-made description files.
+
+File format (TOML; every key optional except ``elements``)::
+
+    name = "cumulus-humilis"
+    title = "Cumulus humilis"
+    length_unit = "footprint"      # or "m"
+    threshold = 0.6                # Blender MetaBall.threshold
+    edge_softness = 0.3            # field units (kernels.clouds.field)
+
+    [medium]                       # CloudMedium fields
+    sigma_t_max_per_m = 0.05
+    albedo = 0.999
+    droplet_diameter_um = 20.0
+    phase_g = 0.85
+
+    [noise]                        # NoiseSettings fields; lengths without the _m suffix,
+    warp_amplitude = 0.05          # in ``length_unit``
+    warp_wavelength = 0.3
+    detail_wavelength = 0.12
+    worley_wavelength = 0.08
+    octaves = 6
+    ...
+
+    [[elements]]
+    kind = "BALL"                  # BALL, ELLIPSOID, CAPSULE, PLANE, CUBE
+    center = [0.0, 0.0, 0.2]       # length_unit
+    radius = 0.3                   # length_unit
+    size = [0.0, 0.0, 0.0]         # length_unit (ELLIPSOID: stretch factors)
+    rotation_wxyz = [1, 0, 0, 0]
+    stiffness = 2.0
+    negative = false
+
+``length_unit = "footprint"`` (presets): the cloud's footprint spans about [−0.5, 0.5]
+in x and y with its base at z = 0, and :meth:`CloudDescription.placed` scales it to
+metres.  ``length_unit = "m"``: the numbers are already metres in world space.
+"""
+from __future__ import annotations
+
+import os
+import tomllib
+
+from .description import CloudDescription, CloudMedium, NoiseSettings
+from .elements import MetaElement
+
+PRESET_DIR = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                           "..", "..", "presets", "clouds"))
+NOISE_LENGTH_KEYS = ("warp_amplitude", "warp_wavelength", "detail_wavelength", "worley_wavelength")
+ELEMENT_KEYS = {"kind", "center", "radius", "size", "rotation_wxyz", "stiffness", "negative"}
+TOP_KEYS = {"name", "title", "summary", "length_unit", "threshold", "edge_softness",
+            "medium", "noise", "elements"}
+
+
+def _reject_unknown(table: dict, allowed, where: str):
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+
+
+def description_from_mapping(data: dict, where: str = "cloud description") -> tuple:
+    """(CloudDescription, length_unit) from a parsed TOML table (see module docstring)."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected a table")
+    _reject_unknown(data, TOP_KEYS, where)
+    unit = data.get("length_unit", "m")
+    if unit not in ("m", "footprint"):
+        raise ValueError(f"{where}: length_unit must be 'm' or 'footprint', got {unit!r}")
+    raw_noise = dict(data.get("noise", {}))
+    noise_fields = set(NoiseSettings.__dataclass_fields__)
+    allowed_noise = {k[:-2] if k.endswith("_m") else k for k in noise_fields}
+    _reject_unknown(raw_noise, allowed_noise, f"{where} [noise]")
+    noise_args = {}
+    for key, value in raw_noise.items():
+        noise_args[key + "_m" if key in NOISE_LENGTH_KEYS else key] = value
+    noise = NoiseSettings(**noise_args)
+    raw_medium = dict(data.get("medium", {}))
+    _reject_unknown(raw_medium, CloudMedium.__dataclass_fields__, f"{where} [medium]")
+    medium = CloudMedium(**raw_medium)
+    raw_elements = data.get("elements")
+    if not raw_elements:
+        raise ValueError(f"{where}: elements must list at least one [[elements]] table")
+    elements = []
+    for index, item in enumerate(raw_elements):
+        label = f"{where} elements[{index}]"
+        _reject_unknown(item, ELEMENT_KEYS, label)
+        for required in ("kind", "center", "radius"):
+            if required not in item:
+                raise ValueError(f"{label}: missing {required}")
+        try:
+            elements.append(MetaElement(
+                item["kind"], item["center"], item["radius"],
+                rotation_wxyz=item.get("rotation_wxyz", (1.0, 0.0, 0.0, 0.0)),
+                size_m=item.get("size", (0.0, 0.0, 0.0)),
+                stiffness=item.get("stiffness", 2.0),
+                negative=item.get("negative", False)))
+        except ValueError as exc:
+            raise ValueError(f"{label}: {exc}") from None
+    description = CloudDescription(
+        elements=tuple(elements), noise=noise, medium=medium,
+        threshold=data.get("threshold", 0.6), edge_softness=data.get("edge_softness", 0.3),
+        name=data.get("name", "custom"))
+    return description, unit
+
+
+def load_description_file(path: str) -> tuple:
+    """(CloudDescription, length_unit) from a TOML file."""
+    with open(path, "rb") as handle:
+        try:
+            data = tomllib.load(handle)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    return description_from_mapping(data, where=os.path.basename(path))
+
+
+def list_cloud_presets() -> list:
+    """Names of the presets in presets/clouds (file names without .toml), sorted."""
+    if not os.path.isdir(PRESET_DIR):
+        return []
+    return sorted(name[:-5] for name in os.listdir(PRESET_DIR) if name.endswith(".toml"))
+
+
+def load_cloud_preset(name: str) -> CloudDescription:
+    """The preset ``name`` in its unit footprint (place it with ``.placed(...)``)."""
+    names = list_cloud_presets()
+    if name not in names:
+        raise ValueError(f"preset name {name!r} is not one of: {', '.join(names)}")
+    description, unit = load_description_file(os.path.join(PRESET_DIR, name + ".toml"))
+    if unit != "footprint":
+        raise ValueError(f"preset {name}: length_unit must be 'footprint', got {unit!r}")
+    return description
