@@ -110,8 +110,9 @@ def build_parser():
     source.add_argument("--scene", metavar="NAME",
                         help="built-in scene to build (see `skyaddon scenes`); default skyline-sunset, "
                              "or the open .blend's scene with --blend")
-    source.add_argument("--blend", action="store_true",
-                        help="render the currently open .blend (what batch_render.py uses)")
+    source.add_argument("--blend", nargs="?", const="", default=None, metavar="FILE",
+                        help="render a .blend: FILE is opened first; without FILE the open file "
+                             "(what batch_render.py passes)")
     render.add_argument("--quality", default="preview", metavar="NAME",
                         help="quality preset of presets/quality (preview, final, reference)")
     render.add_argument("--out", default="out", metavar="DIR", help="output folder (created if missing)")
@@ -136,6 +137,8 @@ def build_parser():
     render.add_argument("--emissive-preview", action="store_true",
                         help="the fast emissive self-lighting approximation of the clouds (biased)")
     render.add_argument("--seed", type=int, default=None, help="override every cloud's noise seed")
+    render.add_argument("--sky-texture-width", type=_positive_int, metavar="PX",
+                        help="override the sky texture width (height = width/2)")
 
     commands.add_parser("scenes", help="list the built-in scenes")
     return parser
@@ -146,7 +149,9 @@ def parse_args(argv):
     args = build_parser().parse_args(list(argv))
     if args.command == "render":
         if args.voxel_size is not None and not args.voxel_size > 0.0:
-            raise UsageError(f"--voxel-size must be > 0 metres, got {args.voxel_size:g}")
+            raise UsageError(f"--voxel-size: must be > 0 metres, got {args.voxel_size:g}")
+        if args.seed is not None and args.seed < 0:
+            raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     return args
 
 
@@ -170,7 +175,7 @@ def main(argv=None):
 
     from . import pipeline
     try:
-        report = pipeline.run(pipeline.RenderRequest.from_args(args))
+        report = pipeline.run(pipeline.RenderRequest.from_args(args, argv))
     except pipeline.PipelineError as exc:
         print(f"skyaddon: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
