@@ -64,6 +64,16 @@ def _clouds_collection(scene):
     return collection
 
 
+def _update_matrices(context_or_scene, scene):
+    """Bring ``matrix_world`` up to date: it is only recomputed when the depsgraph is
+    evaluated, so a cloud moved by a script would otherwise bake at its old place."""
+    view_layer = getattr(context_or_scene, "view_layer", None)
+    if view_layer is None or getattr(context_or_scene, "scene", None) != scene:
+        view_layer = scene.view_layers[0] if scene.view_layers else None
+    if view_layer is not None:
+        view_layer.update()
+
+
 def cloud_proxies(scene):
     """The scene's cloud metaballs (flagged ``skyaddon_cloud.is_cloud``), by name."""
     return sorted((obj for obj in scene.objects
@@ -100,6 +110,7 @@ def add_cloud(context_or_scene, preset=properties.DEFAULT_CLOUD_PRESET,
     description = clouds.load_cloud_preset(preset).placed(center_m=tuple(location),
                                                           size_m=size_m)
 
+    name = _unique_family_name(name)
     mball = bpy.data.metaballs.new(name)
     # Tessellate coarsely: the metaball is only a proxy, Cycles renders the baked volume.
     mball.resolution = size_m / 24.0
@@ -132,6 +143,24 @@ def add_cloud(context_or_scene, preset=properties.DEFAULT_CLOUD_PRESET,
     except RuntimeError:
         pass   # the object is excluded from this view layer; still a valid cloud
     return obj
+
+
+def _unique_family_name(base):
+    """"<base> 01", "<base> 02", ...: the first name no object or metaball uses.
+
+    Blender merges every metaball object whose name shares the part before the last
+    "." ("Cloud", "Cloud.001") into one surface drawn by the first of them, so each cloud
+    gets its own family name; a numbered suffix with a space keeps them apart.
+    """
+    index = 1
+    while True:
+        name = f"{base} {index:02d}"
+        family = (name + ".")
+        taken = any(o.name == name or o.name.startswith(family) for o in bpy.data.objects) or \
+            name in bpy.data.metaballs
+        if not taken:
+            return name
+        index += 1
 
 
 def _element_to_world(obj_matrix, meta):
@@ -328,6 +357,7 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
     """
     scene, settings = properties.scene_settings(context_or_scene)
     clouds = _clouds_kernel()
+    _update_matrices(context_or_scene, scene)
     proxies = cloud_proxies(scene)
     folder = paths.cache_dir("clouds")
     memory_limit = _memory_limit_bytes()

@@ -42,7 +42,7 @@ CLOUD_PHASES = [
      "Principled Volume with a Henyey-Greenstein lobe of anisotropy g"),
 ]
 
-DEFAULT_ATMOSPHERE = "earth"
+DEFAULT_ATMOSPHERE = "earth-clear"
 DEFAULT_CLOUD_PRESET = "cumulus-humilis"
 
 
