@@ -179,6 +179,17 @@ def plan_bricks(description, voxel_size_m: float, margin_m: float, memory_limit_
     )
 
 
+def sub_layout(layout: BrickLayout, pick) -> BrickLayout:
+    """The layout restricted to the bricks at indices ``pick`` (benchmarks and tests)."""
+    pick = np.asarray(pick, dtype=np.int64)
+    counts = np.diff(layout.offsets)[pick]
+    pieces = [layout.element_ids[layout.offsets[i]:layout.offsets[i + 1]] for i in pick]
+    ids = np.concatenate(pieces) if pieces else np.zeros(0, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return BrickLayout(layout.bricks[pick], offsets, ids.astype(np.int64), layout.domain_min_index,
+                       layout.domain_max_index, layout.estimated_bytes)
+
+
 def brick_voxel_centres_m(bricks: np.ndarray, voxel_size_m: float) -> np.ndarray:
     """World centres (N, 8, 8, 8, 3) of the voxels of bricks (N, 3); a[n, i, j, k] is voxel
     8·brick + (i, j, k), the layout ``copyFromArray`` expects."""
