@@ -18,9 +18,22 @@ Material, with σt(x) the grid value in m⁻¹ and ϖ the single-scattering albe
   makes σt equal the grid value (ANCHORS, verified) and a Henyey–Greenstein lobe g.
 
 The emissive fast preview (the seed project's approximation) adds volume emission
-ε = ϖ·σt·L_in with the in-scattered radiance of the single-scattered sun and the sky,
-L_in = E_sun·c_sun/(4π) + L̄_sky, so that one volume bounce looks roughly as bright as
-many; it ignores self-shadowing inside the cloud and over-brightens its shadowed side.
+ε = ϖ·σt·k·(E_sun·c_sun/(4π) + L̄_sky), the in-scattered radiance of the unshadowed sun
+and the mean sky scaled by k = EMISSIVE_SCALE = 0.2, and renders with one volume bounce.
+Measured against 64-bounce renders (an 800 m cumulus-humilis at 20 m voxels, 64×40 px,
+32 samples, camera 2.5 km away with the sun behind it; the scene of
+tests/test_addon_emissive.py, which re-measures the 30° row at lower cost):
+
+    sun elevation   mean cloud RGB / reference    per-pixel mean |error|
+                    emissive     1 bounce, no ε   emissive   1 bounce
+    10°             1.32–1.40    0.17–0.20        55 %       81 %
+    30°             0.88–0.95    0.14             42 %       86 %
+    60°             0.77–0.85    0.12             31 %       88 %
+
+So the preview gets the overall brightness within about ±40 % while a physically lit
+single bounce keeps only 12–20 % of it; the per-pixel error is large because emission
+ignores self-shadowing (the shadowed side glows, the lit edge is too dull).  Use it for
+look development only.
 """
 import dataclasses
 import hashlib
@@ -41,6 +54,11 @@ VOLUME_ROLE = "cloud_volume"
 MATERIAL_ROLE = "cloud_material"
 # Kernel grid name (kernels.clouds contract) = Principled Volume's default attribute.
 DENSITY_GRID = "density"
+# Emissive preview: the share k of the unshadowed in-scattered radiance E_sun/(4π) + L̄_sky
+# that the self-lit approximation emits.  k = 1 (the unshadowed estimate) came out 3.3×
+# (sun 30°) to 5.7× (sun 10°) too bright against 64-bounce renders; k = 0.2 splits the
+# difference (measurements in the module docstring).
+EMISSIVE_SCALE = float(os.environ.get("SKYADDON_EMISSIVE_SCALE", "0.2"))
 # Fraction of the system's memory one cloud bake may use before it refuses.
 MEMORY_FRACTION = 0.5
 
@@ -309,7 +327,7 @@ def _build_material(material, medium, phase, emissive, sun_rgb=(0, 0, 0), sky_y=
         shader.inputs["Anisotropy"].default_value = medium.phase_g
         shader.inputs["Absorption Color"].default_value = (0.0, 0.0, 0.0, 1.0)
     if emissive:
-        in_radiance = [s / (4.0 * math.pi) + sky_y for s in sun_rgb]
+        in_radiance = [EMISSIVE_SCALE * (s / (4.0 * math.pi) + sky_y) for s in sun_rgb]
         emission_scale = tree.nodes.new("ShaderNodeMath")
         emission_scale.operation = "MULTIPLY"
         emission_scale.inputs[1].default_value = albedo

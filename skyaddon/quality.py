@@ -122,10 +122,12 @@ def parse_quality(name, data, source="<data>"):
     if values["view_transform"] not in VIEW_TRANSFORMS:
         raise QualityError(f"{source}: view.view_transform must be one of {VIEW_TRANSFORMS}, "
                            f"got {values['view_transform']!r}")
+    # Cycles caps every path at max_bounces, volume bounces included: a smaller total
+    # would silently cut the per-type budgets (and darken dense clouds).
     if values["max_bounces"] < max(values["diffuse_bounces"], values["glossy_bounces"],
-                                   values["transmission_bounces"]):
+                                   values["transmission_bounces"], values["volume_bounces"]):
         raise QualityError(f"{source}: light_paths.max_bounces must be at least the "
-                           "diffuse, glossy and transmission bounces")
+                           "diffuse, glossy, transmission and volume bounces")
     return QualityPreset(**values)
 
 

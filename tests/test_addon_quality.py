@@ -139,3 +139,15 @@ def test_setup_render_operator_applies_and_reports_a_broken_preset(quality, monk
     with pytest.raises(RuntimeError, match=r"Setup Render failed.*missing render\.resolution_x"):
         bpy.ops.skyaddon.setup_render()
     assert scene.render.resolution_x == 960   # nothing half-applied
+
+
+def test_max_bounces_must_cover_the_volume_bounces(quality):
+    """Cycles caps each path at max_bounces: a preset asking for more volume bounces than
+    that would silently render darker clouds."""
+    data = copy.deepcopy(_raw(quality, "preview"))
+    data["light_paths"]["volume_bounces"] = data["light_paths"]["max_bounces"] + 1
+    with pytest.raises(quality.QualityError, match=r"light_paths\.max_bounces"):
+        quality.parse_quality("preview", data)
+    for name in quality.list_quality():
+        preset = quality.load_quality(name)
+        assert preset.max_bounces >= preset.volume_bounces
