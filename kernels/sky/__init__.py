@@ -1,0 +1,23 @@
+"""skyaddon's sky kernel: spectral single scattering, Preetham, and the equirect HDR bake.
+
+Public API (units SI; directions are unit vectors with +Z up, north +Y, east +X):
+
+* :func:`sun_direction` (elevation_deg, azimuth_deg) → (3,) toward the sun; azimuth as
+  Blender's Sun Position add-on measures it: clockwise from north (+Y) toward east (+X).
+* :func:`spectral_radiance` (atmosphere, wavelengths_nm, view_dirs, sun_dir, altitude_m,
+  **quality) → (N, W) in W·m⁻²·sr⁻¹·nm⁻¹.
+* :func:`transmittance` (atmosphere, wavelengths_nm, altitude_m, dirs) → (N, W).
+* :func:`bake_equirect` (model, sun_dir, width, height, ...) → :class:`SkyBake`
+  (image without the sun disc + :class:`SunLamp`).
+* :func:`write_exr` (path, image, half=False): atomic OpenEXR writer.
+
+CLI: ``python -m kernels.sky bake|radiance --help``.
+"""
+from ..exr import read_exr, write_exr
+from .bake import SkyBake, SkyBakeTooLarge, SunLamp, atmosphere_sun, bake_equirect
+from .geometry import direction_to_equirect_uv, equirect_directions, sun_angles_deg, sun_direction
+from .radiance import spectral_radiance, transmittance
+
+__all__ = ["SkyBake", "SkyBakeTooLarge", "SunLamp", "atmosphere_sun", "bake_equirect",
+           "direction_to_equirect_uv", "equirect_directions", "read_exr", "spectral_radiance",
+           "sun_angles_deg", "sun_direction", "transmittance", "write_exr"]
