@@ -76,6 +76,7 @@ def test_parse_accepts_exactly_the_valid_range(quality, samples, bounces):
     data = copy.deepcopy(_raw(quality, "final"))
     data["render"]["samples"] = samples
     data["light_paths"]["volume_bounces"] = bounces
+    data["light_paths"]["max_bounces"] = 1024      # so only the ranges decide here
     valid_samples = (not isinstance(samples, float) or samples.is_integer()) and \
         samples == samples and 1 <= samples <= 1 << 24
     valid = valid_samples and 0 <= bounces <= 1024
