@@ -6,9 +6,10 @@ transform is a pure scale, origin at the world origin), which is where Cycles sa
 exactly one OpenVDB leaf, so ``copyFromArray`` at ijk = 8·(a, b, c) fills one leaf.
 
 A brick is evaluated only when some positive element's influence region, grown by the
-warp margin and by the brick's half diagonal, reaches the brick's centre; the cost of a
-bake therefore follows the cloud's occupied volume, not its bounding box, and no dense
-array of the domain is ever allocated.  The memory a bake needs is estimated from the
+warp margin and by the brick's half diagonal, reaches the brick's centre, and when an
+upper bound of the summed positive field over that grown region exceeds the threshold
+(below it σt is exactly 0); the cost of a bake therefore follows the cloud's occupied
+volume, not its bounding box, and no dense array of the domain is ever allocated.  The memory a bake needs is estimated from the
 elements' bounding boxes before any brick is enumerated.
 """
 from __future__ import annotations
@@ -153,15 +154,22 @@ def plan_bricks(description, voxel_size_m: float, margin_m: float, memory_limit_
     else:
         candidates = np.zeros((0, 3), dtype=np.int64)
 
-    # For every kept brick, every element (negative ones too) that reaches it.
+    # For every candidate brick, every element (negative ones too) that reaches it, and an
+    # upper bound of the positive field anywhere the brick's warped voxels can sample.
     centres = (candidates * BRICK + 0.5 * (BRICK - 1)) * voxel_size_m
     reach = np.zeros((len(elements), candidates.shape[0]), dtype=bool)
+    field_bound = np.zeros(candidates.shape[0])
     for index, element in enumerate(elements):
         lo, hi = element.world_bounds_m(margin_m + half_diagonal_m)
-        in_box = np.all((centres >= lo) & (centres <= hi), axis=1)
-        if np.any(in_box):
+        in_box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+        if in_box.size:
             reach[index, in_box] = element.reaches(centres[in_box], slack_m)
-    keep = np.any(reach[[not e.negative for e in elements]], axis=0)
+            if not element.negative:
+                field_bound[in_box] += element.field_upper_bound(centres[in_box], slack_m)
+    # σt is 0 wherever F ≤ T (erosion and negative elements only lower F), so a brick
+    # whose bound does not exceed the threshold holds no density: most of a lone ball's
+    # influence sphere (beyond 0.575 R) is skipped this way.
+    keep = np.any(reach[[not e.negative for e in elements]], axis=0) & (field_bound > description.threshold)
     candidates, reach = candidates[keep], reach[:, keep]
     counts = reach.sum(axis=0)
     offsets = np.zeros(candidates.shape[0] + 1, dtype=np.int64)

@@ -211,6 +211,24 @@ class MetaElement:
             return np.linalg.norm(local / size, axis=-1) <= self.radius_m + slack / size.min()
         return np.linalg.norm(self.offset_vector(local), axis=-1) <= self.radius_m + slack
 
+    def field_upper_bound(self, points_m: np.ndarray, slack_m) -> np.ndarray:
+        """Upper bound of |f_i| over the ball of radius ``slack_m`` around each point.
+
+        |D| is 1-Lipschitz in p for BALL/CAPSULE/PLANE/CUBE (it is the distance to a point,
+        segment, rectangle or box in the element's frame) and (1/min size)-Lipschitz for an
+        ELLIPSOID, so |D| ≥ |D(p)| − L·slack inside the ball, and the kernel, decreasing in
+        |D|, is at most s·max(0, 1 − lb²/R²)³ there."""
+        local = self.to_local(points_m)
+        slack = np.asarray(slack_m, dtype=np.float64)
+        if self.kind == "ELLIPSOID":
+            size = np.array(self.size_m)
+            lower = np.linalg.norm(local / size, axis=-1) - slack / size.min()
+        else:
+            lower = np.linalg.norm(self.offset_vector(local), axis=-1) - slack
+        ratio = np.maximum(lower, 0.0) / self.radius_m
+        base = np.maximum(0.0, 1.0 - ratio * ratio)
+        return self.stiffness * base * base * base
+
     def surface_radius_m(self, threshold: float) -> float:
         """Radius where an isolated element's field equals ``threshold`` (its visible
         metaball surface): R·sqrt(1 − (T/s)^(1/3)); 0 when s ≤ T (Blender draws nothing)."""
