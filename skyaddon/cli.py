@@ -137,6 +137,8 @@ def build_parser():
     render.add_argument("--emissive-preview", action="store_true",
                         help="the fast emissive self-lighting approximation of the clouds (biased)")
     render.add_argument("--seed", type=int, default=None, help="override every cloud's noise seed")
+    render.add_argument("--save-blend", metavar="FILE",
+                        help="also save the assembled scene (baked, set up) as a .blend")
     render.add_argument("--sky-texture-width", type=_positive_int, metavar="PX",
                         help="override the sky texture width (height = width/2)")
 

@@ -61,6 +61,7 @@ class RenderRequest:
     camera: str = "scene"                  # or "panorama"
     emissive_preview: bool = False
     sky_texture_width: int = 0             # 0 = from the quality preset
+    save_blend: str = ""                   # also save the assembled scene here
     argv: tuple = ()
 
     @classmethod
@@ -86,6 +87,7 @@ class RenderRequest:
             camera=args.camera,
             emissive_preview=args.emissive_preview,
             sky_texture_width=args.sky_texture_width or 0,
+            save_blend=args.save_blend or "",
             argv=tuple(argv),
         )
 
@@ -151,6 +153,8 @@ def run(request, *, log=_stderr):
             cloud_results = stages.run("bake clouds", bake_clouds, scene, request, log)
             render_settings = stages.run("setup render", setup_render, scene, request, plan,
                                          bool(cloud_results))
+            if request.save_blend:
+                stages.run("write outputs", save_blend, plan["save_blend"], detail="blend")
         elif cloud_results and request.emissive_preview:
             # The emissive preview's glow follows the sun colour: refresh the materials
             # (the density grids come from the cache).
@@ -235,7 +239,13 @@ def validate(request):
     if os.sep in basename or (os.altsep and os.altsep in basename) or basename in ("", ".", ".."):
         raise PipelineError(f"--name: must be a plain file name without folders, got {basename!r}")
     out_dir = prepare_output_dir(request.out_dir)
-    return {"preset": preset, "spec": spec, "source": source, "basename": basename,
+    blend_target = ""
+    if request.save_blend:
+        blend_target = os.path.abspath(request.save_blend)
+        if not blend_target.endswith(".blend"):
+            raise PipelineError(f"--save-blend: the file name must end in .blend, got {request.save_blend!r}")
+        prepare_output_dir(os.path.dirname(blend_target))
+    return {"save_blend": blend_target, "preset": preset, "spec": spec, "source": source, "basename": basename,
             "out_dir": out_dir, "width": width, "height": height, "gpu": gpu}
 
 
@@ -490,6 +500,19 @@ def write_images(scene, out_dir, name):
         except TypeError:
             pass
     return outputs
+
+
+def save_blend(path):
+    """Save the whole file as ``path`` (a copy: the open file keeps its name), atomically."""
+    folder, base = os.path.split(path)
+    temporary = os.path.join(folder, f".{base}.{os.getpid()}.tmp.blend")
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=temporary, copy=True, check_existing=False)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+    return path
 
 
 def _save_render_atomic(image, scene, path):

@@ -34,7 +34,20 @@ def build_scene(spec, scene, *, with_clouds=True):
         "camera": camera.name,
         "clouds": [obj.name for obj in clouds],
         "building_object": buildings.name,
+        "city_bounds_m": world_bounds(buildings),
     }
+
+
+def world_bounds(obj):
+    """World-space axis-aligned bounds ``[[min x, y, z], [max x, y, z]]`` of a mesh object (m)."""
+    # From the vertices, not obj.bound_box: that stays zero until a depsgraph evaluates it.
+    mesh = obj.data
+    local = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", local)
+    local = local.reshape(-1, 3)
+    matrix = np.array(obj.matrix_world)
+    world = local @ matrix[:3, :3].T + matrix[:3, 3]
+    return [world.min(axis=0).tolist(), world.max(axis=0).tolist()]
 
 
 def apply_sky_settings(spec, scene):
