@@ -81,6 +81,35 @@ def test_world_bounds_contain_the_influence():
         assert np.any(element.field(points) > 0.0), kind
 
 
+def test_field_upper_bound_holds_within_its_slack():
+    rng = np.random.default_rng(6)
+    for kind, size in (("BALL", (0, 0, 0)), ("ELLIPSOID", (2.0, 0.5, 1.2)),
+                       ("CAPSULE", (3.0, 0, 0)), ("PLANE", (2, 1, 0)), ("CUBE", (1, 2, 0.5))):
+        element = MetaElement(kind, (0.0, 0.0, 0.0), 2.0, rotation_wxyz=rng.normal(size=4), size_m=size)
+        centres = rng.uniform(-6, 6, size=(3000, 3))
+        slack = 0.7
+        offsets = rng.normal(size=(3000, 3))
+        offsets *= (slack * rng.uniform(0, 1, size=(3000, 1)) ** (1 / 3)
+                    / np.linalg.norm(offsets, axis=1, keepdims=True))
+        bound = element.field_upper_bound(centres, slack)
+        assert np.all(element.field(centres + offsets) <= bound + 1e-12), kind
+        # Tight at zero slack: the bound is the field itself.
+        np.testing.assert_allclose(element.field_upper_bound(centres, 0.0), element.field(centres),
+                                   rtol=1e-12, atol=1e-15)
+
+
+def test_bricks_beyond_a_lone_balls_surface_are_not_evaluated():
+    description = ball_cloud(100.0)
+    voxel = 2.0
+    layout = bricks.plan_bricks(description, voxel, 0.0, 2 ** 31)
+    centres = (layout.bricks * 8 + 3.5) * voxel
+    surface = description.elements[0].surface_radius_m(0.6)
+    half_diagonal = 3.5 * voxel * math.sqrt(3)
+    assert np.all(np.linalg.norm(centres, axis=1) <= surface + half_diagonal + 1e-9)
+    # ... which is far fewer than the influence sphere's bricks (0.575³ of its volume).
+    assert layout.brick_count < 0.35 * (4 / 3 * math.pi * (100.0 / 16) ** 3)
+
+
 def test_stiffness_is_clamped_like_blender():
     assert MetaElement("BALL", (0, 0, 0), 1.0, stiffness=50.0).stiffness == 10.0
 
