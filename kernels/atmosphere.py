@@ -21,6 +21,7 @@ Presets live in ``presets/atmosphere/*.toml``; every field is validated and erro
 the field.
 """
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -120,15 +121,20 @@ class DensityProfile:
         return np.clip(result, 0.0, 1.0)
 
     def equivalent_height_m(self, top_altitude_m):
-        """∫₀^top density(h) dh in metres (trapezoid on a 1 m … 5 m grid)."""
-        samples = int(min(max(top_altitude_m / 2.0, 1000), 200000)) + 1
-        altitude = np.linspace(0.0, top_altitude_m, samples)
-        return float(np.trapz(self.density(altitude), altitude))
+        """∫₀^top density(h) dh in metres (trapezoid on a 2 m grid, at most 200 001 nodes)."""
+        return _equivalent_height_m(self, float(top_altitude_m))
 
     def as_array(self):
         """(L, 5) float64 array of layer parameters in LAYER_KEYS order (for the C kernel)."""
         return np.array([[getattr(layer, key) for key in LAYER_KEYS] for layer in self.layers],
                         dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=256)
+def _equivalent_height_m(profile, top_altitude_m):
+    samples = int(min(max(top_altitude_m / 2.0, 1000), 200000)) + 1
+    altitude = np.linspace(0.0, top_altitude_m, samples)
+    return float(np.trapz(profile.density(altitude), altitude))
 
 
 @dataclasses.dataclass(frozen=True)

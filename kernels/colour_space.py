@@ -51,6 +51,12 @@ def cmf_weights(wavelengths_nm):
     × 1 nm (a 1 nm wide line).
     """
     wavelengths = np.atleast_1d(np.asarray(wavelengths_nm, dtype=np.float64))
+    return _cmf_weights(tuple(wavelengths.tolist())).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _cmf_weights(wavelengths_tuple):
+    wavelengths = np.array(wavelengths_tuple)
     table_nm, table_cmf = _cmf_table()
     if wavelengths.size == 1:
         return np.array([np.interp(wavelengths[0], table_nm, table_cmf[:, c]) for c in range(3)])[:, None]

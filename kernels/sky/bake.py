@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import colour_space, spectra
 from ..atmosphere import Atmosphere
-from . import geometry, native, single_scattering, table, transmittance as transmittance_kernels
+from . import geometry, native, optical_depth, single_scattering, table
 from .optics import build_optics
 from .radiance import check_altitude, transmittance
 
@@ -101,7 +101,7 @@ def atmosphere_sun(atmosphere, sun_dir, altitude_m, wavelengths_nm, working_spac
 def image_statistics(image, working_space):
     """(mean luminance cd·m⁻² over the upper hemisphere, horizontal sky irradiance Y W·m⁻²)."""
     height, width = image.shape[:2]
-    luminance = image.astype(np.float64) @ colour_space.luminance_weights(working_space)
+    luminance = (image @ colour_space.luminance_weights(working_space).astype(np.float32)).astype(np.float64)
     theta = geometry.equirect_zenith_angles(height)
     solid_angle = np.sin(theta) * (np.pi / height) * (2.0 * np.pi / width)  # per pixel, sr
     upper = theta < np.pi / 2
@@ -126,8 +126,8 @@ def _check_size(width, height, memory_limit_bytes, planes):
 def bake_equirect(model, sun_dir, width, height, *, altitude_m=0.0, wavelengths=None, view_steps=None,
                   working_space="Linear Rec.709", progress=None, backend="auto",
                   table_zenith=table.DEFAULT_ZENITH_ROWS, table_azimuth=table.DEFAULT_AZIMUTH_COLUMNS,
-                  lut_size=transmittance_kernels.DEFAULT_LUT_SIZE,
-                  lut_steps=transmittance_kernels.DEFAULT_LUT_STEPS,
+                  lut_size=optical_depth.DEFAULT_LUT_SIZE,
+                  lut_steps=optical_depth.DEFAULT_LUT_STEPS,
                   memory_limit_bytes=DEFAULT_MEMORY_LIMIT_BYTES):
     """Bake ``model`` (an Atmosphere or a kernels.preetham.Preetham) into an equirect SkyBake.
 
@@ -163,7 +163,7 @@ def bake_equirect(model, sun_dir, width, height, *, altitude_m=0.0, wavelengths=
         report(0.0, "optics and transmittance table")
         optics = build_optics(model, wavelengths_nm)
         module = native.sky_module(backend)
-        lut = transmittance_kernels.column_lut(optics, lut_size, lut_steps, backend)
+        lut = optical_depth.column_lut(optics, lut_size, lut_steps, backend)
         r0 = optics.planet_radius_m + altitude
         theta, hits_ground, theta_h = table.zenith_grid(r0, optics.planet_radius_m, sky_rows, ground_rows)
         phi = table.azimuth_grid(azimuth_columns)

@@ -3,7 +3,7 @@
 The C functions release the GIL and write into output arrays allocated here; each thread
 gets an interleaved share of the view rays (or image rows), so rays that cost nothing
 (ground rays at sea level) do not unbalance the split.  They compute exactly what the
-NumPy reference (kernels.sky.single_scattering / transmittance / table) computes.
+NumPy reference (kernels.sky.single_scattering / optical_depth / table) computes.
 """
 import concurrent.futures
 import os
@@ -86,11 +86,13 @@ def phase_arrays(phases):
 
 
 def map_equirect(module, table_rgb, phases, sun_dir, width, height, theta_h, sky_rows, ground_rows):
+    from .table import SKY_CROWDING
+
     image = np.zeros((height, width, 3), dtype=np.float32)
     kinds, g, tables, lengths = phase_arrays(phases)
     table_rgb = _f64(table_rgb)
     sun = _f64(sun_dir)
     _run_split(lambda begin, stride: module.map_equirect(
         image, table_rgb, kinds, g, tables, lengths, sun, float(theta_h), int(sky_rows),
-        int(ground_rows), begin, stride), height)
+        int(ground_rows), float(SKY_CROWDING), begin, stride), height)
     return image

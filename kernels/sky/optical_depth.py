@@ -47,21 +47,22 @@ def column_densities(optics, radius_m, mu, t_start, t_end, steps):
                                                      np.asarray(t_end, float))
     periapsis = -radius * mu
     split = np.clip(periapsis, t_start, t_end)
-    u = (np.arange(steps) + 0.5) / steps
+    u = (np.arange(steps) + 0.5) / steps                       # midpoints in u, (steps,)
     total = np.zeros(radius.shape + (optics.species_count,))
     planet = optics.planet_radius_m
     # Descending piece [t_start, split] (dense at its low end, the split point), then the
-    # ascending piece [split, t_end] (dense at its start).
+    # ascending piece [split, t_end] (dense at its start); all samples at once (..., steps).
     for low, high, descending in ((t_start, split, True), (split, t_end, False)):
         length = np.maximum(high - low, 0.0)
         if not np.any(length > 0):
             continue
-        for uk in u:
-            t = high - length * uk * uk if descending else low + length * uk * uk
-            r = np.sqrt(np.maximum(radius * radius + 2.0 * radius * mu * t + t * t, 0.0))
-            rho = optics.densities(np.maximum(r - planet, 0.0))
-            weight = 2.0 * length * uk / steps
-            total += np.moveaxis(rho, 0, -1) * weight[..., None]
+        offset = length[..., None] * (u * u)
+        t = high[..., None] - offset if descending else low[..., None] + offset
+        r_start, mu_start = radius[..., None], mu[..., None]
+        r = np.sqrt(np.maximum(r_start * r_start + 2.0 * r_start * mu_start * t + t * t, 0.0))
+        rho = optics.densities(np.maximum(r - planet, 0.0))          # (K, ..., steps)
+        weight = 2.0 * length[..., None] * u / steps                 # (..., steps)
+        total += np.moveaxis((rho * weight).sum(axis=-1), 0, -1)
     return total
 
 

@@ -5,7 +5,7 @@ reference the equirect bake's table interpolation is measured against.
 """
 import numpy as np
 
-from . import geometry, native, single_scattering, transmittance as transmittance_kernels
+from . import geometry, native, optical_depth, single_scattering
 from .optics import build_optics
 
 DEFAULT_TRANSMITTANCE_STEPS = 256
@@ -51,8 +51,8 @@ def transmittance(atmosphere, wavelengths_nm, altitude_m, dirs, *, distance_m=No
     t_start, t_end = geometry.ray_segment_in_atmosphere(r0, mu, hits_ground, optics.planet_radius_m,
                                                         optics.top_radius_m)
     if distance_m is None:
-        columns = transmittance_kernels.column_densities(optics, r0, mu, t_start, t_end, steps)
-        result = np.exp(-transmittance_kernels.optical_depth(optics, columns))
+        columns = optical_depth.column_densities(optics, r0, mu, t_start, t_end, steps)
+        result = np.exp(-optical_depth.optical_depth(optics, columns))
         reached_ground = single_scattering.ground_reached(r0, mu, hits_ground, optics.planet_radius_m,
                                                           optics.top_radius_m)
         result[reached_ground] = 0.0
@@ -66,16 +66,16 @@ def transmittance(atmosphere, wavelengths_nm, altitude_m, dirs, *, distance_m=No
     for m, distance in enumerate(distances):
         low = np.clip(previous, t_start, t_end)
         high = np.clip(np.full_like(previous, distance), t_start, t_end)
-        total = total + transmittance_kernels.column_densities(optics, r0, mu, low, high, steps)
-        out[:, m, :] = np.exp(-transmittance_kernels.optical_depth(optics, total))
+        total = total + optical_depth.column_densities(optics, r0, mu, low, high, steps)
+        out[:, m, :] = np.exp(-optical_depth.optical_depth(optics, total))
         previous = np.full_like(previous, distance)
     return out
 
 
 def spectral_radiance(atmosphere, wavelengths_nm, view_dirs, sun_dir, altitude_m=0.0, *,
                       view_steps=single_scattering.DEFAULT_VIEW_STEPS, sun_transmittance="lut",
-                      lut_size=transmittance_kernels.DEFAULT_LUT_SIZE,
-                      lut_steps=transmittance_kernels.DEFAULT_LUT_STEPS, sun_steps=64,
+                      lut_size=optical_depth.DEFAULT_LUT_SIZE,
+                      lut_steps=optical_depth.DEFAULT_LUT_STEPS, sun_steps=64,
                       backend="auto", include_ground=True):
     """Single-scattered sky radiance (N, W) in W·m⁻²·sr⁻¹·nm⁻¹ for unit view directions.
 
@@ -98,7 +98,7 @@ def spectral_radiance(atmosphere, wavelengths_nm, view_dirs, sun_dir, altitude_m
     if sun_transmittance not in ("lut", "direct"):
         raise ValueError(f"sun_transmittance must be 'lut' or 'direct', got '{sun_transmittance}'")
     module = native.sky_module(backend) if sun_transmittance == "lut" else None
-    lut = (transmittance_kernels.column_lut(optics, lut_size, lut_steps, backend)
+    lut = (optical_depth.column_lut(optics, lut_size, lut_steps, backend)
            if sun_transmittance == "lut" else None)
     if module is not None:
         parts = native.inscatter(module, optics, lut, r0, mu, hits_ground, cos_gamma, sun[2], steps)

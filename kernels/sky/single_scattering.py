@@ -32,7 +32,7 @@ point t along the ray is μ_s(t) = (r₀ μ_s0 + t cos γ)/r(t).
 import numpy as np
 
 from . import geometry
-from .transmittance import column_densities
+from .optical_depth import column_densities
 
 DEFAULT_VIEW_STEPS = 32
 
