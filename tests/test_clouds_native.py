@@ -109,3 +109,13 @@ def test_threads_do_not_change_the_result(tmp_path):
                                                                 chunk_bricks=16, threads=2)])
     np.testing.assert_array_equal(one, two)
     assert math.isfinite(float(one.sum()))
+
+
+def test_skyaddon_native_0_forces_the_numpy_path(monkeypatch, tmp_path):
+    monkeypatch.setenv("SKYADDON_NATIVE", "0")
+    assert evaluate.resolve_backend("auto") == "numpy"
+    with pytest.raises(ImportError, match="SKYADDON_NATIVE"):
+        evaluate.resolve_backend("c")
+    result = bake_cloud(all_kinds_cloud(NoiseSettings.none()), voxel_size_m=6.0,
+                        out_path=tmp_path / "numpy.vdb")
+    assert result.backend == "numpy" and result.active_voxel_count > 0
