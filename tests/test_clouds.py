@@ -425,3 +425,38 @@ def test_rotated_placement_rotates_the_density():
 def test_unknown_preset_lists_the_known_ones():
     with pytest.raises(ValueError, match="cumulus-humilis"):
         load_cloud_preset("cirrus-nonexistent")
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+def test_a_failed_write_leaves_no_partial_file_and_keeps_the_old_one(tmp_path, monkeypatch):
+    path = tmp_path / "cloud.vdb"
+    first = bake_cloud(ball_cloud(40.0), voxel_size_m=4.0, out_path=path)
+    before = path.read_bytes()
+    vdb = get_openvdb()
+    real_write = vdb.write
+
+    def half_then_fail(target, grids):
+        real_write(target, grids=grids)
+        with open(target, "r+b") as handle:
+            handle.truncate(100)
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(vdb, "write", half_then_fail)
+    with pytest.raises(OSError, match="disk full"):
+        bake_cloud(ball_cloud(45.0), voxel_size_m=4.0, out_path=path)
+    assert sorted(os.listdir(tmp_path)) == ["cloud.vdb"]
+    assert path.read_bytes() == before
+    assert vdb_io.read_metadata(path)["content_hash"] == first.content_hash
+
+
+def test_progress_reports_rising_fractions_up_to_one(tmp_path):
+    calls = []
+    bake_cloud(ball_cloud(150.0, noise=NOISY), voxel_size_m=2.0, out_path=tmp_path / "p.vdb",
+               progress=lambda fraction, message: calls.append((fraction, message)))
+    fractions = [f for f, _ in calls]
+    assert len(calls) >= 3
+    assert all(0.0 <= f <= 1.0 for f in fractions)
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert all(isinstance(m, str) and m for _, m in calls)
