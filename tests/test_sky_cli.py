@@ -46,4 +46,5 @@ def test_bad_arguments_fail_with_a_message(tmp_path, capsys):
 def test_help_states_the_azimuth_convention(repo_root):
     result = subprocess.run([sys.executable, "-m", "kernels.sky", "bake", "--help"], cwd=repo_root,
                             capture_output=True, text=True, check=True)
-    assert "Sun Position" in result.stdout and "clockwise" in result.stdout
+    text = " ".join(result.stdout.split())  # argparse wraps lines
+    assert "Sun Position add-on" in text and "clockwise from north (+Y) toward east (+X)" in text
