@@ -39,14 +39,14 @@ WORLD_ROLE = "sky_world"
 SUN_ROLE = "sky_sun"
 WORKING_SPACE = "Linear Rec.709"
 
-# Rec. 709 / sRGB luminance weights (ITU-R BT.709-6, item 3.2): Y of linear Rec.709 RGB.
-REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 # Luminous efficacy at 555 nm, lm/W (CIE): turns the radiometric Y of the HDR into cd/m².
 LUMINOUS_EFFICACY_LM_PER_W = 683.0
 # Reinhard et al. 2002, "Photographic Tone Reproduction", eq. 2: the key value a = 0.18
 # maps the scene's average luminance to middle grey.  The sky's solid-angle mean stands
 # in for the scene average (the ground under it is lit by the same sky and sun).
 EXPOSURE_KEY = 0.18
+# Bumped whenever what the JSON sidecar records changes, so old cache entries re-bake.
+SIDECAR_VERSION = 2
 
 
 def _kernels_sky():
@@ -138,6 +138,7 @@ def sky_inputs(scene):
         inputs["turbidity"] = round(float(settings.turbidity), 9)
     from .. import kernels
     inputs["kernel_version"] = getattr(kernels, "KERNEL_VERSION", "0")
+    inputs["sidecar_version"] = SIDECAR_VERSION
     return inputs
 
 
@@ -168,21 +169,25 @@ def bake_arguments(scene):
             inputs["width"], inputs["height"], kwargs)
 
 
-def solid_angle_mean_luminance(image):
+def solid_angle_mean_luminance(image, working_space=WORKING_SPACE):
     """Mean luminance (cd/m²) of an equirectangular HDR over the upper hemisphere.
 
     Each row of an equirectangular image covers the same azimuth range; its pixels'
     solid angle is proportional to cos(latitude) (row centres at latitude
-    π/2 − (i + ½)π/H).  Y from linear Rec.709 RGB (BT.709 weights), times 683 lm/W
-    because the HDR holds radiometric Y in W·m⁻²·sr⁻¹ (kernels/colour convention).
+    π/2 − (i + ½)π/H).  Y from RGB with the kernels' luminance weights of the working
+    space (``kernels.colour_space.luminance_weights``: the Y that the kernels' spectral
+    → RGB conversion preserves), times 683 lm/W because the HDR holds radiometric Y in
+    W·m⁻²·sr⁻¹ (the photometric convention of kernels/colour_space.py).
     """
+    from ..kernels import colour_space
+    rgb_to_y = np.asarray(colour_space.luminance_weights(working_space), dtype=np.float64)
     image = np.asarray(image, dtype=np.float64)
     height = image.shape[0]
     latitude = math.pi / 2 - (np.arange(height) + 0.5) * math.pi / height
     upper = latitude > 0
-    weights = np.cos(latitude[upper])
-    row_y = (image[upper] @ REC709_LUMINANCE).mean(axis=1)
-    mean_y = float((row_y * weights).sum() / weights.sum())
+    solid_angle = np.cos(latitude[upper])
+    row_y = (image[upper] @ rgb_to_y).mean(axis=1)
+    mean_y = float((row_y * solid_angle).sum() / solid_angle.sum())
     return mean_y * LUMINOUS_EFFICACY_LM_PER_W
 
 
@@ -276,7 +281,7 @@ def bake_sky_file(scene, progress=None):
                 "color_rgb": [float(c) for c in sun.color_rgb],
                 "angular_diameter_rad": float(sun.angular_diameter_rad),
             },
-            "mean_luminance_cd_m2": solid_angle_mean_luminance(image),
+            "mean_luminance_cd_m2": solid_angle_mean_luminance(image, inputs["working_space"]),
             "kernel_mean_luminance_cd_m2": _jsonable(
                 getattr(bake, "mean_luminance_cd_m2", None)),
             "working_space": str(getattr(bake, "working_space", inputs["working_space"])),
@@ -413,6 +418,7 @@ def bake_and_apply_sky(context_or_scene, progress=None):
         "sun_object": sun_obj.name,
         "sun": record["sun"],
         "mean_luminance_cd_m2": record["mean_luminance_cd_m2"],
+        "kernel_mean_luminance_cd_m2": record.get("kernel_mean_luminance_cd_m2"),
         "exposure_ev": exposure,
         "replaced_world": replaced_world,
         "warnings": warnings,

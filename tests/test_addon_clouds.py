@@ -237,3 +237,28 @@ def test_a_cloud_too_large_for_memory_is_refused_with_the_bytes(co, monkeypatch)
     with pytest.raises(RuntimeError, match=r"Bake Clouds failed.*\d+ bytes"):
         bpy.ops.skyaddon.bake_clouds()
     assert not [o for o in scene.objects if o.type == "VOLUME"]
+
+
+def test_user_metaballs_volumes_and_materials_are_untouched(co):
+    """Only flagged proxies bake and only the add-on's own volumes/materials change."""
+    render_setup = addon_module("skyaddon.render_setup")
+    scene = reset_scene()
+    blob = bpy.data.objects.new("My Blob", bpy.data.metaballs.new("My Blob"))
+    blob.data.elements.new(type="BALL")
+    scene.collection.objects.link(blob)
+    smoke = bpy.data.objects.new("My Smoke", bpy.data.volumes.new("My Smoke"))
+    smoke.data.render.clipping = 0.01
+    smoke_material = bpy.data.materials.new("My Smoke Material")
+    smoke.data.materials.append(smoke_material)
+    node_names = sorted(n.name for n in smoke_material.node_tree.nodes)
+    scene.collection.objects.link(smoke)
+    co.add_cloud(scene, size_m=400.0, voxel_size_m=VOXEL_M)
+    results = co.bake_and_apply_clouds(scene)
+    render_setup.apply_quality(scene, "preview", emissive_preview=True)
+    assert [r["cloud"] for r in results] == ["Cloud 01"]
+    assert not blob.hide_render and blob.skyaddon_cloud.volume_object is None
+    assert smoke.data.render.clipping == pytest.approx(0.01)
+    assert smoke.active_material == smoke_material
+    assert sorted(n.name for n in smoke_material.node_tree.nodes) == node_names
+    assert sorted(o.name for o in scene.objects) == ["Cloud 01", "Cloud 01 Volume",
+                                                     "My Blob", "My Smoke"]

@@ -134,7 +134,8 @@ def test_the_texture_is_aligned_with_the_sun(baked):
     the sun: read through Blender's equirectangular mapping it must be near the lamp."""
     scene, _, reference = baked
     image = np.asarray(reference.image, dtype=np.float64)
-    luminance = image @ np.array([0.2126, 0.7152, 0.0722])
+    luminance = image @ np.asarray(addon_module("kernels.colour_space").luminance_weights(
+        "Linear Rec.709"))
     height, width = luminance.shape
     directions = _equirect_directions(height, width)
     brightest = directions[np.unravel_index(np.argmax(luminance), luminance.shape)]
@@ -154,9 +155,12 @@ def test_film_exposure_maps_the_sky_mean_to_middle_grey(baked):
     height = image.shape[0]
     latitude = math.pi / 2 - (np.arange(height) + 0.5) * math.pi / height
     upper = latitude > 0
-    y = (image @ np.array([0.2126, 0.7152, 0.0722]))[upper].mean(axis=1)
+    weights = addon_module("kernels.colour_space").luminance_weights("Linear Rec.709")
+    y = (image @ np.asarray(weights))[upper].mean(axis=1)
     mean_y = (y * np.cos(latitude[upper])).sum() / np.cos(latitude[upper]).sum()
     assert result["mean_luminance_cd_m2"] == pytest.approx(683.0 * mean_y, rel=1e-6)
+    # The kernel's own statistic (an independent implementation) agrees.
+    assert result["kernel_mean_luminance_cd_m2"] == pytest.approx(683.0 * mean_y, rel=1e-4)
     assert scene.view_settings.exposure == pytest.approx(math.log2(0.18 / mean_y), abs=1e-5)
     # A clear sky 20° after sunrise is thousands of cd/m²: the film must darken it.
     assert 100.0 < result["mean_luminance_cd_m2"] < 30000.0
