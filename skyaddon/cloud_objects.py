@@ -432,9 +432,27 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
             "bake_seconds": float(result.seconds),
             "seconds": time.perf_counter() - t0,
         })
+    _remove_orphan_volumes(scene, proxies)
     if progress is not None and proxies:
         progress(1.0, "clouds baked")
     return results
+
+
+def _remove_orphan_volumes(scene, proxies):
+    """Delete the add-on's cloud volumes whose proxy was deleted (they would keep
+    rendering a cloud the artist removed).  Only role-tagged volumes are considered."""
+    live = {p.skyaddon_cloud.volume_object for p in proxies}
+    for obj in list(scene.objects):
+        if obj.type == "VOLUME" and obj.get(ROLE_KEY) == VOLUME_ROLE and obj not in live:
+            volume = obj.data
+            materials = [m for m in volume.materials if m is not None and
+                         m.get(ROLE_KEY) == MATERIAL_ROLE]
+            bpy.data.objects.remove(obj)
+            if volume.users == 0:
+                bpy.data.volumes.remove(volume)
+            for material in materials:
+                if material.users == 0:
+                    bpy.data.materials.remove(material)
 
 
 def apply_cloud_render_settings(scene, *, volume_clipping, emissive):

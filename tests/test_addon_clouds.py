@@ -262,3 +262,19 @@ def test_user_metaballs_volumes_and_materials_are_untouched(co):
     assert sorted(n.name for n in smoke_material.node_tree.nodes) == node_names
     assert sorted(o.name for o in scene.objects) == ["Cloud 01", "Cloud 01 Volume",
                                                      "My Blob", "My Smoke"]
+
+
+def test_deleting_a_proxy_removes_its_volume_on_the_next_bake(co):
+    scene = reset_scene()
+    keep = co.add_cloud(scene, size_m=400.0, voxel_size_m=VOXEL_M)
+    gone = co.add_cloud(scene, location_m=(2000.0, 0.0, 1500.0), size_m=400.0,
+                        voxel_size_m=VOXEL_M)
+    co.bake_and_apply_clouds(scene)
+    gone_volume = gone.skyaddon_cloud.volume_object.name
+    keep.name = "Renamed Cloud"                 # renaming keeps the link to its volume
+    bpy.data.objects.remove(gone)
+    results = co.bake_and_apply_clouds(scene)
+    assert [r["cloud"] for r in results] == ["Renamed Cloud"]
+    assert gone_volume not in bpy.data.objects
+    assert keep.skyaddon_cloud.volume_object.name in scene.objects
+    assert len([m for m in bpy.data.materials if m.get("skyaddon_role")]) == 1
