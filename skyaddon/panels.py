@@ -7,7 +7,7 @@ recording stand-in (``wm.call_panel`` crashes in background mode).
 """
 import bpy
 
-from . import cloud_objects, sky_world
+from . import cloud_objects, properties, sky_world
 
 STATUS_TEXT = {
     "BAKED": ("Baked", "CHECKMARK"),
@@ -46,6 +46,13 @@ def draw_sky(layout, context):
     _status(row, sky_world.sky_status(context.scene))
 
 
+def _lamp_angles(lamp):
+    """(elevation_deg, azimuth_deg) the chosen lamp gives, in the kernel's convention."""
+    from ..kernels.sky import sun_direction
+    direction = properties.lamp_sun_direction(lamp)
+    return properties.sun_angles_from_direction(direction, sun_direction)
+
+
 def draw_sun(layout, context):
     settings = context.scene.skyaddon
     layout.use_property_split = True
@@ -54,6 +61,10 @@ def draw_sun(layout, context):
     col.prop(settings, "sun_source")
     if settings.sun_source == "LAMP":
         col.prop(settings, "sun_lamp")
+        if settings.sun_lamp is not None:
+            elevation, azimuth = _lamp_angles(settings.sun_lamp)
+            col.label(text=f"Elevation {elevation:.1f}°, azimuth {azimuth:.1f}°",
+                      icon="LIGHT_SUN")
     else:
         col.prop(settings, "sun_elevation_deg")
         col.prop(settings, "sun_azimuth_deg")

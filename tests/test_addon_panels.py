@@ -4,6 +4,7 @@ exists, every icon is a real Blender icon, and every branch of the panels is dra
 ``wm.call_panel`` crashes in background mode, so draw() runs with a stand-in ``layout``
 that records calls and checks them against Blender's RNA as it goes.
 """
+import math
 import types
 
 import bpy
@@ -131,6 +132,9 @@ def test_every_branch_draws(scene):
     settings.sun_source = "LAMP"
     lamp = bpy.data.objects.new("User Sun", bpy.data.lights.new("User Sun", "SUN"))
     scene.collection.objects.link(lamp)
+    # Tilted 60° from the zenith toward -Y, i.e. the sun 30° up in the south.
+    lamp.rotation_euler = (math.radians(60.0), 0.0, 0.0)
+    bpy.context.view_layer.update()
     settings.sun_lamp = lamp
     # A cloud proxy and a Sky Sun (as a bake would leave them).
     mball = bpy.data.metaballs.new("Cloud")
@@ -154,4 +158,6 @@ def test_every_branch_draws(scene):
         assert ("SkyAddonCloudSettings", name) in props
     labels = [label for r in records.values() for label in r["labels"]]
     assert "Missing file" in labels          # the recorded sky file does not exist
+    # The lamp's direction is shown in the kernel's convention (azimuth 180° = south).
+    assert "Elevation 30.0°, azimuth 180.0°" in labels
     assert "Cloud" in labels and "Not baked" in labels
