@@ -45,6 +45,8 @@ LUMINOUS_EFFICACY_LM_PER_W = 683.0
 # maps the scene's average luminance to middle grey.  The sky's solid-angle mean stands
 # in for the scene average (the ground under it is lit by the same sky and sun).
 EXPOSURE_KEY = 0.18
+# Fraction of the system's memory a sky bake may use before it is refused.
+MEMORY_FRACTION = 0.5
 # Bumped whenever what the JSON sidecar records changes, so old cache entries re-bake.
 SIDECAR_VERSION = 2
 
@@ -199,6 +201,14 @@ def exposure_from_luminance(mean_luminance_cd_m2):
     return float(min(32.0, max(-32.0, math.log2(EXPOSURE_KEY / radiometric_y))))
 
 
+def memory_limit_bytes():
+    """Half the machine's physical memory: the most one sky bake may use."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") * MEMORY_FRACTION)
+    except (ValueError, OSError, AttributeError):
+        return 4 * 1024 ** 3
+
+
 def _write_json_atomic(path, data):
     folder = os.path.dirname(path)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
@@ -256,14 +266,15 @@ def bake_sky_file(scene, progress=None):
         sky = _kernels_sky()
         model = build_model(inputs)
         width, height = inputs["width"], inputs["height"]
-        bytes_needed = width * height * 3 * 4 * 4   # image + kernel working copies, float32
-        if bytes_needed > 8 * 1024 ** 3:
-            raise MemoryError(f"texture_width: a {width}x{height} sky needs about "
-                              f"{bytes_needed} bytes, more than the 8 GiB allowed")
         t1 = time.perf_counter()
-        bake = sky.bake_equirect(model, np.asarray(inputs["sun_direction"]), width, height,
-                                 altitude_m=inputs["altitude_m"],
-                                 working_space=inputs["working_space"], progress=progress)
+        try:
+            bake = sky.bake_equirect(model, np.asarray(inputs["sun_direction"]), width, height,
+                                     altitude_m=inputs["altitude_m"],
+                                     working_space=inputs["working_space"], progress=progress,
+                                     memory_limit_bytes=memory_limit_bytes())
+        except MemoryError as exc:
+            # The kernel states the bytes needed; say which setting to lower.
+            raise type(exc)(f"texture_width: {exc}") from None
         timings["bake_s"] = time.perf_counter() - t1
         image = np.asarray(bake.image, dtype=np.float32)
         if image.shape != (height, width, 3) or not np.all(np.isfinite(image)):
@@ -295,12 +306,6 @@ def bake_sky_file(scene, progress=None):
     record["hash"] = digest
     record["timings_s"] = timings
     return record
-
-
-def _colorspace_name(working_space):
-    names = {item.identifier for item in
-             bpy.types.ColorManagedInputColorspaceSettings.bl_rna.properties["name"].enum_items}
-    return working_space if working_space in names or not names else WORKING_SPACE
 
 
 def _load_image(exr_path, working_space):

@@ -268,3 +268,18 @@ def test_preetham_model_bakes_and_applies(baked):
         assert math.isfinite(scene.view_settings.exposure)
     finally:
         scene.skyaddon.sky_model = "PHYSICAL"
+
+
+def test_a_sky_too_large_for_memory_is_refused_with_the_bytes(baked, monkeypatch):
+    scene, _, _ = baked
+    sky_world = addon_module("skyaddon.sky_world")
+    monkeypatch.setattr(sky_world, "memory_limit_bytes", lambda: 1024 ** 2)
+    scene.skyaddon.texture_width = 4096
+    try:
+        with pytest.raises(RuntimeError, match=r"Bake Sky failed.*texture_width.*\d+ bytes"):
+            bpy.ops.skyaddon.bake_sky()
+        # Nothing was half-applied: the world still shows the last good bake.
+        assert os.path.isfile(bpy.path.abspath(_environment_node(scene.world).image.filepath))
+        assert _environment_node(scene.world).image.size[0] == WIDTH
+    finally:
+        scene.skyaddon.texture_width = WIDTH
