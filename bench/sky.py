@@ -21,7 +21,9 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # bench runs from anywhere
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in sys.path:  # a script in bench/, run as `python bench/sky.py` (not the add-on)
+    sys.path.insert(0, REPO)
 
 from kernels import atmosphere, colour_space, sky  # noqa: E402
 from kernels.sky import optical_depth  # noqa: E402

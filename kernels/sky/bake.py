@@ -10,7 +10,8 @@ Units (the photometric convention of :mod:`kernels.colour_space`): pixels are CI
 radiance, Y in W·m⁻²·sr⁻¹ (luminance / 683 lm·W⁻¹), in the chosen scene-linear working
 space; the sun's ``irradiance_w_m2`` is its Y in W·m⁻² (illuminance / 683) and
 ``color_rgb`` = RGB / Y, so Strength × Color is the sun's RGB irradiance in the same units
-as the HDR.  Both come from the same spectra, so sky and sun stay in physical proportion.
+as the HDR (negative components of an out-of-gamut, deep red low sun are clipped to 0,
+like Blender's sky does).  Both come from the same spectra, so sky and sun stay in physical proportion.
 
 Pixel mapping: Blender's Environment Texture equirectangular mapping, row 0 = zenith row
 (see :mod:`kernels.sky.geometry`).
@@ -84,6 +85,9 @@ def sun_lamp_from_spectrum(direction, spectral_irradiance, wavelengths_nm, angul
         # still has a defined (irrelevant) colour.
         reference = fallback_spectrum if fallback_spectrum is not None else np.ones_like(spectral_irradiance)
         colour = rgb_matrix @ reference / max(float(weights[1] @ reference), 1e-300)
+    # A deep-red setting sun lies outside narrow gamuts (Rec.709 blue < 0); a light cannot
+    # have negative colour, so clip to 0 as Blender does for its sky texture.
+    colour = np.maximum(colour, 0.0)
     return SunLamp(np.asarray(direction, dtype=np.float64), luminance, tuple(float(c) for c in colour),
                    float(angular_diameter_rad), np.asarray(spectral_irradiance), np.asarray(wavelengths_nm))
 
