@@ -50,3 +50,12 @@ def test_c_backend_rejects_inconsistent_arrays():
     module = _native.require("sky")
     with pytest.raises(ValueError, match="layers"):
         module.column_lut(np.zeros((4, 4, 1)), np.zeros((1, 1, 4)), np.ones(1, np.int32), 1.0, 2.0, 4, 0, 1)
+
+
+def test_skyaddon_native_0_forces_the_numpy_path(monkeypatch):
+    monkeypatch.setenv("SKYADDON_NATIVE", "0")
+    bake = sky.bake_equirect(atmosphere.load_preset("earth-clear"), sky.sun_direction(20, 0), 32, 16)
+    assert bake.parameters["backend"] == "numpy"
+    monkeypatch.setenv("SKYADDON_NATIVE", "1")
+    assert sky.bake_equirect(atmosphere.load_preset("earth-clear"), sky.sun_direction(20, 0), 32, 16,
+                             backend="auto").parameters["backend"] == "c"
