@@ -21,6 +21,9 @@ def test_zenith_luminance_matches_the_paper_formula_at_worked_values():
     expected_x = 9 * row([0.00166, -0.00375, 0.00209, 0]) + 3 * row([-0.02903, 0.06377, -0.03202, 0.00394]) \
         + row([0.11693, -0.21196, 0.06052, 0.25886])
     assert x == pytest.approx(expected_x, abs=1e-12)
+    expected_y = 9 * row([0.00275, -0.00610, 0.00317, 0]) + 3 * row([-0.04214, 0.08970, -0.04153, 0.00516]) \
+        + row([0.15346, -0.26756, 0.06670, 0.26688])
+    assert y == pytest.approx(expected_y, abs=1e-12)
     assert 0.25 < x < 0.30 and 0.25 < y < 0.32  # a bluish-white zenith
 
 
