@@ -59,3 +59,24 @@ def test_skyaddon_native_0_forces_the_numpy_path(monkeypatch):
     monkeypatch.setenv("SKYADDON_NATIVE", "1")
     assert sky.bake_equirect(atmosphere.load_preset("earth-clear"), sky.sun_direction(20, 0), 32, 16,
                              backend="auto").parameters["backend"] == "c"
+
+
+def test_tabulated_phase_and_non_scattering_atmospheres_agree_between_c_and_numpy():
+    from kernels.atmosphere import Atmosphere
+
+    def make(species):
+        return Atmosphere.from_dict({"planet_radius_m": 6360e3, "top_altitude_m": 60e3, "ground_albedo": 0.3,
+                                     "sun": {"spectrum": {"type": "constant", "value": 1.0}}, "species": species})
+
+    dust = {"name": "dust", "scattering": {"type": "constant", "value_per_m": 1e-5}, "absorption": {"type": "zero"},
+            "phase": {"type": "tabulated", "angles_deg": [0, 30, 180], "values": [10, 2, 1]},
+            "density": [{"scale_height_m": 2000.0}]}
+    absorber = {"name": "ozone", "scattering": {"type": "zero"},
+                "absorption": {"type": "constant", "value_per_m": 1e-5}, "phase": {"type": "isotropic"},
+                "density": [{"scale_height_m": 8000.0}]}
+    for model in (make([dust]), make([absorber])):
+        sun_dir = sky.sun_direction(30.0, 0.0)
+        a = sky.bake_equirect(model, sun_dir, 64, 32, backend="numpy").image
+        b = sky.bake_equirect(model, sun_dir, 64, 32, backend="c").image
+        assert _relative_difference(b, a, 1e-7 * a.max()) <= 1e-5
+    assert np.all(a[:16] == 0.0) and a[16:].max() > 0  # absorber: black sky, sunlit ground below
