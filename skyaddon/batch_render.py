@@ -37,11 +37,18 @@ def _is_this_extension(name, module):
 
 
 def loaded_extension():
-    """The already imported and enabled root package of this repository, or None."""
-    for name, module in list(sys.modules.items()):
-        if _is_this_extension(name, module) and getattr(module, "__addon_enabled__", False):
+    """The enabled skyaddon extension: this very folder if loaded, else any installed copy.
+
+    An installed copy is preferred to loading this folder a second time: two copies
+    would register the same operator and property classes twice.
+    """
+    enabled = [(name, module) for name, module in list(sys.modules.items())
+               if name.startswith("bl_ext.") and name.endswith("." + EXTENSION_ID) and name.count(".") == 2
+               and getattr(module, "__addon_enabled__", False)]
+    for name, module in enabled:
+        if _is_this_extension(name, module):
             return module
-    return None
+    return enabled[0][1] if enabled else None
 
 
 def load_extension():

@@ -95,11 +95,19 @@ class RenderRequest:
 # --- progress and timing --------------------------------------------------------------------
 
 class _Stages:
-    """Times the stages and prints one line per finished stage."""
+    """Times the stages and prints one line per finished stage.
+
+    ``timings`` holds each stage's total over all frames; ``frame_timings`` the
+    seconds of the current frame (reset by :meth:`new_frame`), for the per-frame report.
+    """
 
     def __init__(self, log):
         self.log = log
         self.timings = {}
+        self.frame_timings = {}
+
+    def new_frame(self):
+        self.frame_timings = {}
 
     def run(self, name, function, *args, detail=None, **kwargs):
         index = STAGES.index(name) + 1
@@ -112,8 +120,8 @@ class _Stages:
             # Kernel and add-on errors already name their field; prefix the stage.
             raise PipelineError(f"{name}: {_one_line(exc)}") from exc
         seconds = time.perf_counter() - start
-        key = name if detail is None else f"{name} {detail}"
-        self.timings[key] = self.timings.get(key, 0.0) + seconds
+        self.timings[name] = self.timings.get(name, 0.0) + seconds
+        self.frame_timings[name] = self.frame_timings.get(name, 0.0) + seconds
         suffix = f" ({detail})" if detail else ""
         self.log(f"skyaddon: [{index}/{len(STAGES)}] {name}{suffix}: {seconds:.2f} s")
         return result
@@ -144,6 +152,7 @@ def run(request, *, log=_stderr):
     frames = []
     render_settings = None
     for frame_index, elevation in enumerate(elevations):
+        stages.new_frame()
         tag = f"frame {frame_index + 1}/{len(elevations)}" if len(elevations) > 1 else None
         if elevation is not None:
             scene.skyaddon.sun_source = "MANUAL"
@@ -153,15 +162,15 @@ def run(request, *, log=_stderr):
             cloud_results = stages.run("bake clouds", bake_clouds, scene, request, log)
             render_settings = stages.run("setup render", setup_render, scene, request, plan,
                                          bool(cloud_results))
-            if request.save_blend:
-                stages.run("write outputs", save_blend, plan["save_blend"], detail="blend")
         elif cloud_results and request.emissive_preview:
             # The emissive preview's glow follows the sun colour: refresh the materials
             # (the density grids come from the cache).
             stages.run("bake clouds", bake_clouds, scene, request, log, detail=tag)
         stages.run("render", render, scene, detail=tag)
         name = plan["basename"] if len(elevations) == 1 else f"{plan['basename']}_f{frame_index:03d}"
-        outputs = stages.run("write outputs", write_images, scene, plan["out_dir"], name, detail=tag)
+        save_blend_to = plan["save_blend"] if frame_index == 0 else ""
+        outputs = stages.run("write outputs", write_outputs, scene, plan["out_dir"], name, save_blend_to,
+                             detail=tag)
         frames.append({
             "index": frame_index,
             "sun_elevation_deg": float(scene.skyaddon.sun_elevation_deg),
@@ -169,6 +178,7 @@ def run(request, *, log=_stderr):
             "exposure_ev": float(scene.view_settings.exposure),
             "outputs": outputs,
             "sky": sky,
+            "timings_s": dict(stages.frame_timings),
         })
 
     report = {
@@ -186,6 +196,7 @@ def run(request, *, log=_stderr):
     }
     json_path = os.path.join(plan["out_dir"], plan["basename"] + ".json")
     report["outputs"] = [path for frame in frames for path in frame["outputs"].values()] + [json_path]
+    report["timings_s"] = dict(stages.timings)
     report["timings_s"]["total"] = time.perf_counter() - started
     write_json_atomic(json_path, report)
     log(f"skyaddon: done in {report['timings_s']['total']:.1f} s: {json_path}")
@@ -473,6 +484,14 @@ def camera_parameters(scene):
 
 def render(scene):
     bpy.ops.render.render(write_still=False, scene=scene.name)
+
+
+def write_outputs(scene, out_dir, name, save_blend_to=""):
+    """The images of one frame, and the .blend when asked (after the first render)."""
+    outputs = write_images(scene, out_dir, name)
+    if save_blend_to:
+        outputs["blend"] = save_blend(save_blend_to)
+    return outputs
 
 
 def write_images(scene, out_dir, name):

@@ -155,6 +155,14 @@ def test_json_is_written_atomically_and_strictly(pipeline, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["r.json"]   # no temporary left behind
 
 
+def test_blender_command_callback_is_main(cli, capsys):
+    """What ``blender -c skyaddon ...`` calls: Blender passes the arguments after the id."""
+    assert cli._execute(("render", "--scene", "atlantis")) == 1
+    assert "unknown scene 'atlantis'" in capsys.readouterr().err
+    assert cli._execute(["scenes"]) == 0
+    assert "skyline-sunset" in capsys.readouterr().out.split()
+
+
 def test_register_cli_twice_and_unregister_twice(cli):
     cli.unregister_cli()
     cli.unregister_cli()          # nothing registered: a no-op

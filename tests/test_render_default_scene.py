@@ -207,6 +207,8 @@ def test_json_records_parameters_and_per_stage_timings(renders):
         assert timings[stage] >= 0.0
     assert timings["render"] > 0.0
     assert timings["total"] >= sum(timings[s] for s in STAGES) - 1e-6
+    assert frame["timings_s"]["render"] == pytest.approx(timings["render"])
+    assert frame["outputs"]["blend"] == str(renders["blend"])
     for path in report["outputs"]:
         assert os.path.isfile(path)
 
@@ -265,6 +267,9 @@ def test_sky_near_the_setting_sun_is_warmer_than_opposite_it(renders):
     _ok(renders, "panorama")
     report = _report(renders["root"] / "pano" / "skyline-sunset.json")
     assert [f["sun_elevation_deg"] for f in report["frames"]] == [8.0, 2.0]
+    # Stage totals add up the frames; the sky is baked and rendered once per frame.
+    for stage in ("bake sky", "render", "write outputs"):
+        assert report["timings_s"][stage] == pytest.approx(sum(f["timings_s"][stage] for f in report["frames"]))
     low = report["frames"][1]
     assert os.path.basename(low["outputs"]["exr"]) == "skyline-sunset_f001.exr"
     toward, away = _panorama_regions(report, low["sun_azimuth_deg"])

@@ -279,6 +279,7 @@ def _building_material(lit_window_fraction):
         links.new(cell.outputs["Vector"], noise.inputs["Vector"])
         lit = math_node("MULTIPLY", math_node("LESS_THAN", noise.outputs["Value"], lit_window_fraction), window)
         bsdf.inputs["Emission Color"].default_value = (1.0, 0.62, 0.32, 1.0)
-        # ~100 cd/m² (a lit office window) in the sky's units (luminance / 683 lm/W, kernels/colour).
-        links.new(math_node("MULTIPLY", lit, 0.15), bsdf.inputs["Emission Strength"])
+        # ~15 cd/m² averaged over a window (a lit office seen from kilometres away, blinds and
+        # interior included) in the sky's units: luminance / 683 lm/W (kernels/colour).
+        links.new(math_node("MULTIPLY", lit, 0.022), bsdf.inputs["Emission Strength"])
     return material
