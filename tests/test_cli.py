@@ -6,9 +6,12 @@ before any expensive work: these tests run ``cli.main`` in-process on the add-on
 as a real extension and would take tens of seconds if a bake or render started.
 """
 import argparse
+import json
+import math
 import os
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from addon_helpers import addon_module, enable_addon
 
@@ -45,6 +48,19 @@ def test_frames_accept_lists_and_even_ranges(cli):
     for bad in ("", "a,b", "1:2", "1:2:0", "1:2:x"):
         with pytest.raises(argparse.ArgumentTypeError, match="sun elevations"):
             cli.parse_frames(bad)
+
+
+@settings(max_examples=80, deadline=None)
+@given(start=st.floats(-20, 90), stop=st.floats(-20, 90), count=st.integers(1, 50))
+def test_frame_ranges_are_evenly_spaced_and_hit_both_ends(cli, start, stop, count):
+    values = cli.parse_frames(f"{start!r}:{stop!r}:{count}")
+    assert len(values) == count
+    assert values[0] == start
+    if count > 1:
+        assert values[-1] == pytest.approx(stop, abs=1e-9)
+        steps = [b - a for a, b in zip(values, values[1:])]
+        assert max(steps) - min(steps) == pytest.approx(0.0, abs=1e-9)
+    assert all(math.isfinite(v) and min(start, stop) - 1e-9 <= v <= max(start, stop) + 1e-9 for v in values)
 
 
 def test_render_options_parse_into_a_request(cli, pipeline):
@@ -161,6 +177,26 @@ def test_blender_command_callback_is_main(cli, capsys):
     assert "unknown scene 'atlantis'" in capsys.readouterr().err
     assert cli._execute(["scenes"]) == 0
     assert "skyline-sunset" in capsys.readouterr().out.split()
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(),
+    lambda children: st.lists(children, max_size=4) | st.tuples(children, children)
+    | st.dictionaries(st.text(max_size=5), children, max_size=4),
+    max_leaves=20)
+
+
+@settings(max_examples=60, deadline=None)
+@given(value=json_values)
+def test_any_report_value_becomes_strict_json(pipeline, tmp_path_factory, value):
+    """NaN and infinities (a failed measurement) become null instead of invalid JSON."""
+    folder = tmp_path_factory.mktemp("json")
+    path = folder / "r.json"
+    pipeline.write_json_atomic(str(path), {"value": value})
+    text = path.read_text()
+    loaded = json.loads(text, parse_constant=lambda name: pytest.fail(f"non-standard JSON {name}"))
+    assert set(loaded) == {"value"}
+    assert os.listdir(folder) == ["r.json"]
 
 
 def test_register_cli_twice_and_unregister_twice(cli):
