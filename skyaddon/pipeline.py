@@ -160,8 +160,9 @@ def run(request, *, log=_stderr):
         sky = stages.run("bake sky", bake_sky, scene, log, detail=tag)
         if frame_index == 0:
             cloud_results = stages.run("bake clouds", bake_clouds, scene, request, log)
-            render_settings = stages.run("setup render", setup_render, scene, request, plan,
-                                         bool(cloud_results))
+            # An open .blend may hold volumes of its own: let render_setup look for them.
+            has_clouds = None if request.use_open_file else bool(cloud_results)
+            render_settings = stages.run("setup render", setup_render, scene, request, plan, has_clouds)
         elif cloud_results and request.emissive_preview:
             # The emissive preview's glow follows the sun colour: refresh the materials
             # (the density grids come from the cache).
