@@ -125,6 +125,20 @@ def test_unwritable_output_folder(cli, capsys, tmp_path):
     assert line.startswith("skyaddon: error: --out:") and str(blocker / "out") in line
 
 
+def test_missing_blend_file(cli, capsys, tmp_path):
+    status, _out, err = _run(cli, capsys, "render", "--blend", str(tmp_path / "nowhere.blend"),
+                             "--out", str(tmp_path / "out"))
+    assert status == 1
+    assert "--blend: no such file" in _error_line(err)
+
+
+def test_save_blend_must_be_a_blend(cli, capsys, tmp_path):
+    status, _out, err = _run(cli, capsys, "render", "--save-blend", str(tmp_path / "x.txt"),
+                             "--out", str(tmp_path / "out"))
+    assert status == 1
+    assert "--save-blend" in _error_line(err)
+
+
 def test_sun_elevation_outside_the_sky_models_range(cli, capsys, tmp_path):
     status, _out, err = _run(cli, capsys, "render", "--frames", "10,-30", "--out", str(tmp_path))
     assert status == 1
