@@ -1,0 +1,676 @@
+"""Speed ↔ accuracy of the sky and cloud kernels, against converged references computed here.
+
+Prints tables, writes docs/TRADEOFFS.md and the plots in docs/images/tradeoffs/ (error
+against wall time, the Pareto front marked) and, with ``--write-model``, the measured sky
+error table presets/quality/measured_sky_errors.toml that
+``kernels.scene_needs.choose_sky_quality`` reads.
+
+    .venv/bin/python bench/tradeoffs.py                 # everything (~3-5 minutes on 2 cores)
+    .venv/bin/python bench/tradeoffs.py --quick         # ~30 s, fewer settings and samples
+    .venv/bin/python bench/tradeoffs.py --write-model   # also rewrite the measured table
+
+Sections are functions ``section(args, context) -> Section``; ``SECTIONS`` lists the sky and
+cloud ones.  A Cycles section lives in ``bench/tradeoffs_cycles.py`` (another engineer's):
+if that file exists and defines ``cycles_section(args, context)``, it runs after them
+(``--no-cycles`` skips it) and its tables and plots go into the same report.  ``context``
+holds the situations, the atmosphere and the earlier sections' raw results.
+"""
+import argparse
+import dataclasses
+import importlib
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(BENCH_DIR)
+if REPO not in sys.path:  # a script in bench/, run as `python bench/tradeoffs.py` (not the add-on)
+    sys.path.insert(0, REPO)
+
+from kernels import atmosphere as atmosphere_module  # noqa: E402
+from kernels import quality_model, scene_needs, sky  # noqa: E402
+from kernels.sky import optical_depth  # noqa: E402
+
+HALF_MIN_NORMAL = 2.0 ** -14      # smallest normal IEEE half, 6.1e-5
+DOC_PATH = os.path.join(REPO, "docs", "TRADEOFFS.md")
+IMAGE_DIR = os.path.join(REPO, "docs", "images", "tradeoffs")
+
+
+# ----- report structure -------------------------------------------------------------------
+@dataclasses.dataclass
+class Table:
+    title: str
+    columns: list
+    rows: list
+    note: str = ""
+
+
+@dataclasses.dataclass
+class Section:
+    name: str
+    intro: str = ""
+    tables: list = dataclasses.field(default_factory=list)
+    plots: list = dataclasses.field(default_factory=list)     # (file name, caption)
+    results: dict = dataclasses.field(default_factory=dict)   # raw numbers for later sections
+
+
+@dataclasses.dataclass(frozen=True)
+class Situation:
+    name: str
+    sun_elevation_deg: float
+    sun_azimuth_deg: float
+
+    @property
+    def sun_dir(self):
+        return sky.sun_direction(self.sun_elevation_deg, self.sun_azimuth_deg)
+
+
+def scene_situations():
+    """The default scene's sunset (presets/scenes/skyline-sunset.toml), a 60° midday and a −4°
+    twilight at the same azimuth, all with the default scene's atmosphere."""
+    import tomllib
+
+    with open(os.path.join(REPO, "presets", "scenes", "skyline-sunset.toml"), "rb") as handle:
+        scene = tomllib.load(handle)["sky"]
+    model = atmosphere_module.load_preset(scene["atmosphere"])
+    model = model.with_density_multipliers(scene.get("density_multipliers", {}))
+    model = model.with_ground_albedo(scene.get("ground_albedo", model.ground_albedo))
+    azimuth = float(scene["sun_azimuth_deg"])
+    situations = [Situation("sunset", float(scene["sun_elevation_deg"]), azimuth),
+                  Situation("midday", 60.0, azimuth), Situation("twilight", -4.0, azimuth)]
+    return model, situations
+
+
+def pareto_front(times, errors):
+    """Indices of the non-dominated points (no other point is both faster and more accurate), by time."""
+    order = np.lexsort((np.asarray(errors), np.asarray(times)))
+    front, best = [], math.inf
+    for index in order:
+        if errors[index] < best:
+            front.append(int(index))
+            best = errors[index]
+    return front
+
+
+def _fmt(value, kind):
+    if value is None:
+        return "—"
+    if kind == "pct":
+        return f"{100 * value:.3g} %"
+    if kind == "s":
+        return f"{value:.3f}"
+    if kind == "de":
+        return f"{value:.3g}"
+    if kind == "sci":
+        return f"{value:.2e}"
+    return str(value)
+
+
+def _save_figure(figure, name):
+    os.makedirs(IMAGE_DIR, exist_ok=True)
+    path = os.path.join(IMAGE_DIR, name)
+    handle, temporary = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=IMAGE_DIR)
+    os.close(handle)
+    figure.savefig(temporary, dpi=110, bbox_inches="tight")
+    os.replace(temporary, path)
+    import matplotlib.pyplot as plt
+    plt.close(figure)
+    return name
+
+
+def _pareto_axes(axes, times, errors, labels, title, ylabel):
+    times = np.asarray(times, dtype=float)
+    errors = np.maximum(np.asarray(errors, dtype=float), 1e-12)
+    axes.scatter(times, errors, s=12, c="0.6", label="setting")
+    front = pareto_front(times, errors)
+    axes.plot(times[front], errors[front], "o-", color="C3", ms=5, label="Pareto front")
+    for index in front:
+        axes.annotate(labels[index], (times[index], errors[index]), fontsize=6, xytext=(3, 3),
+                      textcoords="offset points")
+    axes.set_xscale("log")
+    axes.set_yscale("log")
+    axes.set_xlabel("wall time, s")
+    axes.set_ylabel(ylabel)
+    axes.set_title(title, fontsize=9)
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize=7)
+    return front
+
+
+# ----- sky ------------------------------------------------------------------------------
+def _timed_sky_bake(model, sun_dir, settings, width, height, backend):
+    optical_depth.clear_lut_cache()     # the LUT is part of a cold bake's cost
+    started = time.perf_counter()
+    bake = sky.bake_equirect(model, sun_dir, width, height, backend=backend, **settings.bake_arguments())
+    return time.perf_counter() - started, bake
+
+
+def _worst(per_situation):
+    keys = ("relative_mean", "relative_p99", "relative_max", "delta_e_mean", "delta_e_max")
+    return {key: max(errors[key] for errors in per_situation.values()) for key in keys}
+
+
+def sky_section(args, context):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model, situations = context["atmosphere"], context["situations"]
+    width, height = quality_model.ERROR_IMAGE_SIZE
+    pixel_count = 200 if args.quick else 600
+    section = Section("Sky")
+    refs = {}
+    started = time.perf_counter()
+    for situation in situations:
+        rows, cols = quality_model.reference_pixels(pixel_count, situation.sun_dir)
+        directions = quality_model.pixel_directions(rows, cols)
+        reference = quality_model.reference_sky_rgb(model, situation.sun_dir, directions)
+        refs[situation.name] = (rows, cols, reference, quality_model.display_exposure(reference))
+    reference_seconds = time.perf_counter() - started
+    print(f"sky references: {pixel_count} directions × {len(situations)} situations, {reference_seconds:.1f} s")
+
+    # Is the reference converged?  Double its view and sun steps on a subset.
+    check_rows = []
+    for situation in situations[:1] if args.quick else situations:
+        rows, cols, reference, exposure = refs[situation.name]
+        subset = slice(0, 60)
+        directions = quality_model.pixel_directions(rows[subset], cols[subset])
+        wavelengths = np.linspace(360, 830, quality_model.REFERENCE_WAVELENGTH_COUNT)
+        finer = sky.spectral_radiance(model, wavelengths, directions, situation.sun_dir, 0.0,
+                                      view_steps=2 * quality_model.REFERENCE_VIEW_STEPS,
+                                      sun_transmittance="direct",
+                                      sun_steps=2 * quality_model.REFERENCE_SUN_STEPS, backend="numpy")
+        from kernels import colour_space
+        finer_rgb = finer @ colour_space.spectral_to_rgb_matrix(wavelengths).T
+        errors = quality_model.sky_errors(reference[subset], finer_rgb, exposure)
+        check_rows.append([situation.name, _fmt(errors["relative_max"], "pct"), _fmt(errors["delta_e_max"], "de")])
+    section.tables.append(Table(
+        "Reference convergence: reference (96 wavelengths, 256 view steps, 128 sun steps, no table, no LUT) "
+        "against twice the steps, first 60 directions",
+        ["situation", "rel max", "ΔE00 max"], check_rows))
+
+    def measure(settings, backends=("c",), timing_situation=None):
+        per, seconds = {}, {}
+        for situation in situations:
+            t_c, bake = _timed_sky_bake(model, situation.sun_dir, settings, width, height, "c")
+            seconds.setdefault("c", 0.0)
+            seconds["c"] = max(seconds["c"], t_c)
+            rows, cols, reference, exposure = refs[situation.name]
+            per[situation.name] = quality_model.sky_errors(bake.image[rows, cols], reference, exposure)
+        if "numpy" in backends:
+            situation = timing_situation or situations[0]
+            seconds["numpy"], _ = _timed_sky_bake(model, situation.sun_dir, settings, width, height, "numpy")
+        return per, seconds
+
+    # Error model: the grid of settings (C path), worst situation.
+    if args.quick:
+        grid = [(w, s, t) for w in (8, 16, 32) for s in (8, 16, 32) for t in ("small", "default")]
+    else:
+        grid = [(w, s, t) for w in (4, 6, 8, 12, 16, 24, 32, 48, 64) for s in (4, 8, 16, 32, 64, 128)
+                for t in ("coarse", "small", "default")]
+    model_rows = []
+    started = time.perf_counter()
+    for wavelengths, steps, table_name in grid:
+        settings = quality_model.SkySettings(wavelengths, steps, table_name)
+        per, seconds = measure(settings)
+        worst = _worst(per)
+        row = {"wavelengths": wavelengths, "view_steps": steps, "table": table_name,
+               "seconds_c": round(seconds["c"], 5)}
+        row.update({key: float(f"{value:.5g}") for key, value in worst.items()})
+        for situation in situations:
+            row[f"relative_max_{situation.name}"] = float(f"{per[situation.name]['relative_max']:.5g}")
+            row[f"delta_e_max_{situation.name}"] = float(f"{per[situation.name]['delta_e_max']:.5g}")
+        model_rows.append(row)
+    print(f"sky error model: {len(grid)} settings × {len(situations)} situations, "
+          f"{time.perf_counter() - started:.1f} s")
+    section.results["model_rows"] = model_rows
+
+    times = [row["seconds_c"] for row in model_rows]
+    labels = [f"{r['wavelengths']}λ/{r['view_steps']}st/{r['table'][0]}" for r in model_rows]
+    figure, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    front_rel = _pareto_axes(left, times, [r["relative_max"] for r in model_rows], labels,
+                             "sky 512×256, C: max relative luminance error (worst situation)",
+                             "relative error, max")
+    front_de = _pareto_axes(right, times, [r["delta_e_max"] for r in model_rows], labels,
+                            "sky 512×256, C: CIEDE2000 max (worst situation)", "ΔE00 max")
+    section.plots.append((_save_figure(figure, "sky_pareto.png"),
+                          "Sky: every setting of the grid (wavelengths λ / view steps / table c·s·d), "
+                          "error against C bake time; red: the Pareto front"))
+    columns = ["wavelengths", "view steps", "table", "C s", "rel mean", "rel max"] + \
+              [f"rel max {s.name}" for s in situations] + ["ΔE00 mean", "ΔE00 max"]
+
+    def model_table_row(row):
+        return [row["wavelengths"], row["view_steps"], row["table"], _fmt(row["seconds_c"], "s"),
+                _fmt(row["relative_mean"], "pct"), _fmt(row["relative_max"], "pct")] + \
+               [_fmt(row[f"relative_max_{s.name}"], "pct") for s in situations] + \
+               [_fmt(row["delta_e_mean"], "de"), _fmt(row["delta_e_max"], "de")]
+
+    section.tables.append(Table("Sky Pareto front, max relative luminance error against C time "
+                                "(512×256, LUT rebuilt, worst of the three situations)", columns,
+                                [model_table_row(model_rows[i]) for i in front_rel]))
+    section.tables.append(Table("Sky Pareto front, CIEDE2000 max against C time", columns,
+                                [model_table_row(model_rows[i]) for i in front_de]))
+    choice_rows = []
+    for tolerance in (0.002, 0.005, 0.01, 0.02, 0.05, 0.1):
+        try:
+            choice = scene_needs.choose_sky_quality(tolerance, measured=model_rows)
+            choice_rows.append([_fmt(tolerance, "pct"), choice["wavelengths"], choice["view_steps"],
+                                choice["table"], _fmt(choice["seconds"], "s"),
+                                _fmt(choice["expected_error"], "pct")])
+        except ValueError:
+            choice_rows.append([_fmt(tolerance, "pct"), "—", "—", "—", "—", "unreachable"])
+    section.tables.append(Table("choose_sky_quality(tolerance) on this run's table (metric relative_max)",
+                                ["tolerance", "wavelengths", "view steps", "table", "C s", "measured error"],
+                                choice_rows))
+
+    # One knob at a time, with NumPy and C times (NumPy timed at sunset).
+    sweeps = [("wavelengths", [3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 95] if not args.quick else [3, 8, 32, 95],
+               lambda v: quality_model.SkySettings(v, 64, "default")),
+              ("view steps", [4, 8, 16, 32, 64, 128, 256] if not args.quick else [4, 16, 64],
+               lambda v: quality_model.SkySettings(48, v, "default")),
+              ("table", list(quality_model.TABLE_SIZES) if not args.quick else ["coarse", "default"],
+               lambda v: quality_model.SkySettings(48, 64, v))]
+    figure, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for (knob, values, make), ax in zip(sweeps, axes):
+        rows = []
+        c_times, errors = [], []
+        for value in values:
+            settings = make(value)
+            per, seconds = measure(settings, backends=("c", "numpy"))
+            worst = _worst(per)
+            c_times.append(seconds["c"])
+            errors.append(worst["relative_max"])
+            label = value if knob != "table" else \
+                f"{value} {quality_model.TABLE_SIZES[value][0][0]}+{quality_model.TABLE_SIZES[value][0][1]}×" \
+                f"{quality_model.TABLE_SIZES[value][1]}"
+            rows.append([label, _fmt(seconds["numpy"], "s"), _fmt(seconds["c"], "s"),
+                         _fmt(worst["relative_mean"], "pct"), _fmt(worst["relative_max"], "pct"),
+                         _fmt(worst["delta_e_mean"], "de"), _fmt(worst["delta_e_max"], "de"),
+                         max(per, key=lambda name: per[name]["relative_max"])])
+        fixed = {"wavelengths": "64 view steps, default table", "view steps": "48 wavelengths, default table",
+                 "table": "48 wavelengths, 64 view steps"}[knob]
+        section.tables.append(Table(f"Sky, one knob: {knob} ({fixed}; 512×256)",
+                                    [knob, "NumPy s", "C s", "rel mean", "rel max", "ΔE00 mean", "ΔE00 max",
+                                     "worst situation"], rows))
+        _pareto_axes(ax, c_times, errors, [str(v) for v in values], f"sky: {knob} ({fixed})",
+                     "relative error, max")
+    section.plots.append((_save_figure(figure, "sky_knobs.png"),
+                          "Sky, one knob at a time: max relative luminance error against C time"))
+
+    # Texture size: bilinear lookups of a small texture against the largest, at directions.
+    default = quality_model.SkySettings(32, 32, "default")
+    sizes = [256, 512, 1024, 2048, 4096] if not args.quick else [256, 512, 1024, 2048]
+    rng = np.random.default_rng(1)
+    texture_rows = []
+    per_size = {size: {} for size in sizes[:-1]}
+    size_times = {size: {} for size in sizes}
+    for situation in situations:
+        cos_theta = rng.uniform(0.0, 1.0, 4000)
+        phi = rng.uniform(-np.pi, np.pi, 4000)
+        directions = np.stack([np.sqrt(1 - cos_theta ** 2) * np.cos(phi), np.sqrt(1 - cos_theta ** 2) * np.sin(phi),
+                               cos_theta], axis=-1)
+        near = quality_model.pixel_directions(*quality_model.reference_pixels(4000, situation.sun_dir))
+        directions = np.concatenate([directions, near[1::10]])
+        images = {}
+        for size in sizes:
+            t_c, bake = _timed_sky_bake(model, situation.sun_dir, default, size, size // 2, "c")
+            size_times[size]["c"] = max(size_times[size].get("c", 0.0), t_c)
+            if situation is situations[0]:
+                size_times[size]["numpy"], _ = _timed_sky_bake(model, situation.sun_dir, default, size,
+                                                               size // 2, "numpy")
+            images[size] = bake.image
+        reference = quality_model.sample_equirect_bilinear(images[sizes[-1]], directions)
+        exposure = quality_model.display_exposure(reference)
+        for size in sizes[:-1]:
+            got = quality_model.sample_equirect_bilinear(images[size], directions)
+            per_size[size][situation.name] = quality_model.sky_errors(got, reference, exposure)
+    for size in sizes[:-1]:
+        worst = _worst(per_size[size])
+        texture_rows.append([f"{size}×{size // 2}", _fmt(size_times[size]["numpy"], "s"),
+                             _fmt(size_times[size]["c"], "s"), _fmt(worst["relative_mean"], "pct"),
+                             _fmt(worst["relative_p99"], "pct"), _fmt(worst["relative_max"], "pct"),
+                             _fmt(worst["delta_e_mean"], "de"), _fmt(worst["delta_e_max"], "de")])
+    texture_rows.append([f"{sizes[-1]}×{sizes[-1] // 2} (reference)", _fmt(size_times[sizes[-1]]["numpy"], "s"),
+                         _fmt(size_times[sizes[-1]]["c"], "s"), "0", "0", "0", "0", "0"])
+    section.results["texture_errors"] = {size: _worst(per_size[size]) for size in sizes[:-1]}
+    section.tables.append(Table(
+        f"Sky texture size: bilinear (Cycles Linear) lookups at 4 400 directions per situation "
+        f"(4 000 uniform over the upper hemisphere, 400 within 15° of the sun) against the "
+        f"{sizes[-1]}×{sizes[-1] // 2} texture; 32 wavelengths, 32 steps; worst situation",
+        ["texture", "NumPy s", "C s", "rel mean", "rel p99", "rel max", "ΔE00 mean", "ΔE00 max"], texture_rows))
+    figure, ax = plt.subplots(figsize=(6, 4))
+    _pareto_axes(ax, [size_times[s]["c"] for s in sizes[:-1]],
+                 [section.results["texture_errors"][s]["relative_max"] for s in sizes[:-1]],
+                 [str(s) for s in sizes[:-1]], "sky texture width (interpolation error)", "relative error, max")
+    section.plots.append((_save_figure(figure, "sky_texture.png"),
+                          "Sky texture width: interpolation error against the largest texture, against C bake time"))
+
+    # EXR float32 vs half: write + read back.
+    exr_rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for situation in situations:
+            _, bake = _timed_sky_bake(model, situation.sun_dir, default, 2048, 1024, "c")
+            image = bake.image
+            upper = image[: image.shape[0] // 2].reshape(-1, 3)
+            exposure = quality_model.display_exposure(upper)
+            for half in (False, True):
+                path = os.path.join(folder, f"{situation.name}-{half}.exr")
+                started = time.perf_counter()
+                sky.write_exr(path, image, half=half)
+                written = time.perf_counter() - started
+                started = time.perf_counter()
+                back = sky.read_exr(path)
+                read = time.perf_counter() - started
+                back_upper = np.asarray(back, dtype=np.float64)[: image.shape[0] // 2].reshape(-1, 3)
+                errors = quality_model.sky_errors(back_upper, upper, exposure)
+                subnormal = float(np.mean(np.abs(upper) < HALF_MIN_NORMAL))
+                exr_rows.append([situation.name, "half" if half else "float32", f"{os.path.getsize(path) / 1e6:.2f}",
+                                 _fmt(written, "s"), _fmt(read, "s"), _fmt(errors["relative_mean"], "sci"),
+                                 _fmt(errors["relative_max"], "sci"), _fmt(errors["delta_e_max"], "sci"),
+                                 _fmt(subnormal, "pct")])
+    section.tables.append(Table(
+        "EXR 2048×1024 (ZIP), float32 vs half, written and read back with kernels.exr; errors over the "
+        "upper hemisphere's pixels against the in-memory image",
+        ["situation", "pixel type", "MB", "write s", "read s", "rel mean", "rel max", "ΔE00 max",
+         "values < 6.1e-5 (subnormal in half)"], exr_rows,
+        "half: 11-bit significand (relative step 2⁻¹¹ ≈ 4.9e-4, rounding error ≤ 2.4e-4); values "
+        "below 6.1e-5 are subnormal and lose relative precision."))
+    section.results["reference_seconds"] = reference_seconds
+    return section
+
+
+# ----- clouds ---------------------------------------------------------------------------
+def _cloud_description():
+    from kernels.clouds import load_cloud_preset
+
+    return load_cloud_preset("cumulus-humilis").placed(center_m=(0.0, 0.0, 1500.0), size_m=800.0)
+
+
+def _voxel_for(description, n):
+    margin = description.noise.warp_amplitude_m
+    positives = [e for e in description.elements if not e.negative]
+    lo = np.min([e.world_bounds_m(margin)[0] for e in positives], axis=0)
+    hi = np.max([e.world_bounds_m(margin)[1] for e in positives], axis=0)
+    return float((hi - lo).max() / n)
+
+
+def _timed_cloud_bake(description, voxel, backend, folder, repeats=2):
+    """Best of ``repeats`` whole bakes (a fresh file each time, so no cache reuse)."""
+    from kernels.clouds import bake_cloud, vdb_io
+
+    path = os.path.join(folder, f"cloud-{backend}-{voxel:.6f}-{description.noise.octaves}-"
+                                f"{description.noise.warp_octaves}.vdb")
+    seconds = math.inf
+    for _ in range(repeats):
+        if os.path.exists(path):
+            os.unlink(path)
+        started = time.perf_counter()
+        result = bake_cloud(description, voxel_size_m=voxel, seed=1, backend=backend, out_path=path)
+        seconds = min(seconds, time.perf_counter() - started)
+    dense = quality_model.dense_grid(vdb_io.read_density(path), voxel)
+    os.unlink(path)
+    return seconds, dense, result
+
+
+class CloudProbe:
+    """World points and rays through the cloud at which every grid is compared."""
+
+    def __init__(self, reference, situations, rng, point_count, ray_count):
+        lo = (reference.origin_index + 1) * reference.voxel_size_m
+        hi = (reference.origin_index + np.array(reference.values.shape) - 2) * reference.voxel_size_m
+        self.points = rng.uniform(lo, hi, size=(point_count, 3))
+        inside = quality_model.sample_trilinear(reference, self.points) > 0
+        self.active_points = self.points[inside]
+        self.step_m = reference.voxel_size_m / 2.0
+        self.families = {}
+        families = [("view", sky.sun_direction(8.0, 270.0))] + \
+                   [(f"sun {s.name}", s.sun_dir) for s in situations]
+        centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+        radius = float(np.linalg.norm(half))
+        for name, direction in families:
+            # Rays of this direction through random points of the cloud's box, from box exit
+            # back to box entry (a bounding sphere), all of the same length 2·radius.
+            targets = rng.uniform(lo, hi, size=(ray_count, 3))
+            along = (targets - centre) @ direction
+            origins = targets - (along + radius)[:, None] * direction[None, :]
+            self.families[name] = (origins, np.broadcast_to(direction, origins.shape).copy(),
+                                   np.full(ray_count, 2.0 * radius))
+
+    def compare(self, dense, reference_values=None):
+        sigma = quality_model.sample_trilinear(dense, self.points)
+        out = {"sigma": sigma, "transmittance": {}}
+        for name, (origins, directions, lengths) in self.families.items():
+            out["transmittance"][name] = quality_model.ray_transmittance(dense, origins, directions, lengths,
+                                                                         self.step_m)
+        return out
+
+
+def _cloud_errors(sample, reference, sigma_max):
+    rms = float(np.sqrt(np.mean((sample["sigma"] - reference["sigma"]) ** 2)))
+    errors = {"sigma_rms": rms, "sigma_rms_relative": rms / sigma_max}
+    worst_mean, worst_max = 0.0, 0.0
+    for name in reference["transmittance"]:
+        delta = np.abs(sample["transmittance"][name] - reference["transmittance"][name])
+        worst_mean = max(worst_mean, float(delta.mean()))
+        worst_max = max(worst_max, float(delta.max()))
+    errors["transmittance_mean"] = worst_mean
+    errors["transmittance_max"] = worst_max
+    return errors
+
+
+def cloud_section(args, context):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    situations = context["situations"]
+    description = _cloud_description()
+    sigma_max = description.medium.sigma_t_max_per_m
+    section = Section("Clouds")
+    rng = np.random.default_rng(2)
+    reference_n = 96 if args.quick else 256
+    sizes = [16, 24, 32, 48] if args.quick else [24, 32, 48, 64, 96, 128, 192]
+    numpy_max = 24 if args.quick else 64
+    points, rays = (4000, 60) if args.quick else (20000, 200)
+    fig_rows = {}
+    with tempfile.TemporaryDirectory() as folder:
+        # Voxel size.
+        ref_voxel = _voxel_for(description, reference_n)
+        ref_seconds, ref_dense, ref_result = _timed_cloud_bake(description, ref_voxel, "c", folder, repeats=1)
+        probe = CloudProbe(ref_dense, situations, rng, points, rays)
+        ref_sample = probe.compare(ref_dense)
+        rows, c_times, rms = [], [], []
+        for n in sizes:
+            voxel = _voxel_for(description, n)
+            seconds, dense, result = _timed_cloud_bake(description, voxel, "c", folder, repeats=2 if n <= 128 else 1)
+            numpy_seconds = _timed_cloud_bake(description, voxel, "numpy", folder, repeats=1)[0] \
+                if n <= numpy_max else None
+            errors = _cloud_errors(probe.compare(dense), ref_sample, sigma_max)
+            c_times.append(seconds)
+            rms.append(errors["sigma_rms_relative"])
+            rows.append([n, f"{voxel:.2f}", _fmt(numpy_seconds, "s"), _fmt(seconds, "s"),
+                         f"{result.active_voxel_count:,}", _fmt(errors["sigma_rms"], "sci"),
+                         _fmt(errors["sigma_rms_relative"], "pct"), _fmt(errors["transmittance_mean"], "sci"),
+                         _fmt(errors["transmittance_max"], "sci")])
+        rows.append([f"{reference_n} (reference)", f"{ref_voxel:.2f}", "—", _fmt(ref_seconds, "s"),
+                     f"{ref_result.active_voxel_count:,}", "0", "0", "0", "0"])
+        fig_rows["voxel size"] = (c_times, rms, [str(n) for n in sizes])
+        columns = ["σt RMS (m⁻¹)", "σt RMS / σt_max", "|ΔT| mean", "|ΔT| max"]
+        section.tables.append(Table(
+            f"Cloud voxel size (cumulus-humilis, 800 m, 6 fBm + 2 Worley + 2 warp octaves, seed 1); "
+            f"voxels along the longest axis; reference {reference_n}",
+            ["voxels across", "voxel m", "NumPy s", "C s", "active voxels"] + columns, rows))
+
+        # Noise octaves (fBm) and warp octaves at a fixed voxel.
+        fixed_n = 64 if args.quick else 128
+        voxel = _voxel_for(description, fixed_n)
+        for knob, values, reference_value, field in (
+                ("fBm octaves", [0, 1, 2, 3, 4, 5, 6, 8] if not args.quick else [0, 2, 4, 6], 10, "octaves"),
+                ("warp octaves", [0, 1, 2, 3] if not args.quick else [0, 2], 4, "warp_octaves")):
+            reference_description = description.with_noise(**{field: reference_value})
+            r_seconds, r_dense, _ = _timed_cloud_bake(reference_description, voxel, "c", folder)
+            r_sample = probe.compare(r_dense)
+            rows, c_times, rms = [], [], []
+            for value in values:
+                variant = description.with_noise(**{field: value})
+                seconds, dense, result = _timed_cloud_bake(variant, voxel, "c", folder)
+                errors = _cloud_errors(probe.compare(dense), r_sample, sigma_max)
+                c_times.append(seconds)
+                rms.append(errors["sigma_rms_relative"])
+                rows.append([value, _fmt(seconds, "s"), _fmt(errors["sigma_rms"], "sci"),
+                             _fmt(errors["sigma_rms_relative"], "pct"), _fmt(errors["transmittance_mean"], "sci"),
+                             _fmt(errors["transmittance_max"], "sci")])
+            rows.append([f"{reference_value} (reference)", _fmt(r_seconds, "s"), "0", "0", "0", "0"])
+            fig_rows[knob] = (c_times, rms, [str(v) for v in values])
+            section.tables.append(Table(
+                f"Cloud {knob} at {fixed_n} voxels across ({voxel:.2f} m), C path; reference {reference_value}",
+                [knob, "C s"] + columns, rows))
+    figure, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for ax, (knob, (c_times, rms, labels)) in zip(axes, fig_rows.items()):
+        _pareto_axes(ax, c_times, rms, labels, f"cloud: {knob}", "σt RMS / σt_max")
+    section.plots.append((_save_figure(figure, "clouds.png"),
+                          "Clouds: σt RMS error (relative to σt_max) against the C bake time, per knob"))
+    section.intro = (
+        "σt errors are trilinear samples at uniform random world points in the reference's active "
+        "bounding box (Cycles reads voxel ijk at world ijk·Δ), against the reference grid at the same "
+        "points.  Transmittance T = exp(−∫σt dt) along rays through the box, midpoint rule at half the "
+        "reference voxel, for four ray families: the default camera's view (8° up, toward the west) and "
+        "toward each situation's sun (3°, 60°, −4°); the worst family is reported.  Times are whole "
+        "`bake_cloud` calls (culling, evaluation on 2 threads, VDB write).\n\n"
+        "The warp has no grid to resolve: `kernels/clouds/warp.py` evaluates its value noise exactly at "
+        "every voxel, so its only resolution knob is the octave count (each octave halves the lattice "
+        "spacing).  Changing it changes the cloud's shape (a look decision, not a discretisation); the "
+        "table shows what it costs and how far the shape moves.  A coarse precomputed warp grid was not "
+        "added: the time column shows how little the warp costs.")
+    return section
+
+
+SECTIONS = [sky_section, cloud_section]
+
+
+def extra_sections(args):
+    """The Cycles section, when bench/tradeoffs_cycles.py provides ``cycles_section``."""
+    if args.no_cycles or not os.path.isfile(os.path.join(BENCH_DIR, "tradeoffs_cycles.py")):
+        return []
+    if BENCH_DIR not in sys.path:
+        sys.path.insert(0, BENCH_DIR)
+    module = importlib.import_module("tradeoffs_cycles")
+    return [module.cycles_section]
+
+
+# ----- output ---------------------------------------------------------------------------
+def print_table(table):
+    print()
+    print(table.title)
+    widths = [max(len(str(c)), *(len(str(r[i])) for r in table.rows)) if table.rows else len(str(c))
+              for i, c in enumerate(table.columns)]
+    print("  ".join(str(c).rjust(w) for c, w in zip(table.columns, widths)))
+    for row in table.rows:
+        print("  ".join(str(v).rjust(w) for v, w in zip(row, widths)))
+    if table.note:
+        print(table.note)
+
+
+def markdown(sections, header):
+    lines = [header]
+    for section in sections:
+        lines += ["", f"## {section.name}", ""]
+        if section.intro:
+            lines += [section.intro, ""]
+        for table in section.tables:
+            lines += [f"**{table.title}**", "",
+                      "| " + " | ".join(str(c) for c in table.columns) + " |",
+                      "|" + "|".join("---" for _ in table.columns) + "|"]
+            lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in table.rows]
+            if table.note:
+                lines += ["", table.note]
+            lines.append("")
+        for name, caption in section.plots:
+            lines += [f"![{caption}](images/tradeoffs/{name})", "", f"*{caption}*", ""]
+    return "\n".join(lines) + "\n"
+
+
+def write_atomic(path, text):
+    folder = os.path.dirname(path)
+    handle, temporary = tempfile.mkstemp(prefix=".tmp-", suffix=".md", dir=folder)
+    with os.fdopen(handle, "w", encoding="utf-8") as stream:
+        stream.write(text)
+    os.replace(temporary, path)
+
+
+DOC_HEADER = """# Speed ↔ accuracy trade-offs
+
+Generated by `.venv/bin/python bench/tradeoffs.py{quick}` on {date} ({machine}; {cores} cores shared
+with other engineers' jobs, so times are pessimistic; load average {load}).  Run time {seconds:.0f} s.
+Every error is against a converged reference computed in the same run.
+
+Situations: the default scene's atmosphere (presets/scenes/skyline-sunset.toml: earth-clear, aerosol ×1.5,
+ground albedo 0.15, observer at sea level) with the sun at {situations}.
+
+Sky metrics (`kernels/quality_model.py`): **relative error** = |Y − Y_ref| / max(Y_ref, 1 % of the
+mean Y_ref) of the CIE luminance Y (below 1 % of the mean a pixel is displayed under 0.2 % of white,
+where the absolute error is what shows; twilight's Earth shadow is exactly black), at equirect pixel centres (upper hemisphere, uniform in solid angle, every
+10th on the horizon row, every 10th within 15° of the sun), so the texture's own interpolation is
+not mixed in; **ΔE00** = CIEDE2000 of the display image: radiance × a fixed exposure (the one that
+puts the reference's mean luminance at 0.18), Reinhard's x/(1+x) per channel, linear Rec.709 →
+XYZ → Lab (D65).  The reference marches each direction directly (no 2D table), with 96 wavelengths,
+256 view steps and the sun's optical depth integrated directly with 128 steps (no LUT).  Bake
+times are whole `bake_equirect` calls with the sun LUT rebuilt (cold), the slowest situation; NumPy
+times at the sunset.  "Worst situation" errors are the maximum over the three.
+
+How the kernels use these numbers: `kernels.scene_needs.choose_sky_quality(tolerance)` picks the
+cheapest row of the error model (written by `--write-model` to
+presets/quality/measured_sky_errors.toml) whose worst-situation error is within the tolerance.
+"""
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer settings and samples (~30 s)")
+    parser.add_argument("--write-model", action="store_true",
+                        help="write presets/quality/measured_sky_errors.toml from this run")
+    parser.add_argument("--no-doc", action="store_true", help="do not rewrite docs/TRADEOFFS.md")
+    parser.add_argument("--no-cycles", action="store_true", help="skip bench/tradeoffs_cycles.py")
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    model, situations = scene_situations()
+    context = {"atmosphere": model, "situations": situations, "results": {}}
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, NumPy {np.__version__}")
+    sections = []
+    for function in SECTIONS + extra_sections(args):
+        section = function(args, context)
+        context["results"][section.name] = section.results
+        sections.append(section)
+        print(f"\n=== {section.name} ===")
+        for table in section.tables:
+            print_table(table)
+    seconds = time.perf_counter() - started
+    print(f"\ntotal {seconds:.1f} s")
+    if args.write_model:
+        rows = context["results"]["Sky"]["model_rows"]
+        meta = {"situations": [f"{s.name} {s.sun_elevation_deg:g}/{s.sun_azimuth_deg:g} deg" for s in situations],
+                "atmosphere": "skyline-sunset scene (earth-clear, aerosol x1.5, albedo 0.15)",
+                "image": "512x256", "quick": bool(args.quick),
+                "reference": "direct march, 96 wavelengths, 256 view steps, 128 sun steps, NumPy",
+                "directions_per_situation": 200 if args.quick else 600}
+        print("wrote", quality_model.write_measured_sky_errors(rows, meta))
+    if not args.no_doc:
+        import datetime
+        header = DOC_HEADER.format(
+            quick=" --quick" if args.quick else "", date=datetime.date.today().isoformat(),
+            machine=platform.processor() or platform.machine(), cores=os.cpu_count(),
+            load=", ".join(f"{v:.1f}" for v in os.getloadavg()), seconds=seconds,
+            situations=", ".join(f"{s.sun_elevation_deg:g}° ({s.name})" for s in situations)
+                       + f", azimuth {situations[0].sun_azimuth_deg:g}°")
+        write_atomic(DOC_PATH, markdown(sections, header))
+        print("wrote", DOC_PATH)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,233 @@
+"""Model only what the scene needs: resolutions and species chosen from the camera and a tolerance.
+
+Pure functions (no bpy); angles in radians, lengths in metres, resolutions in pixels.
+
+* :func:`pixel_angle_rad` — the angular size of the camera's central pixel;
+* :func:`sky_texture_size` — equirect width × height whose texels are no larger than that;
+* :func:`cloud_voxel_size_m` — voxels that project to about one pixel at the cloud;
+* :func:`negligible_species` — atmosphere species whose removal changes the sky by less
+  than a tolerance;
+* :func:`choose_sky_quality` — the cheapest measured sky settings within a tolerance.
+"""
+import math
+
+import numpy as np
+
+from . import colour_space, quality_model
+
+SKY_TEXTURE_MULTIPLE = 256
+SKY_TEXTURE_MIN_WIDTH = 256
+SKY_TEXTURE_MAX_WIDTH = 8192          # 8192×4096 float32 RGB = 403 MB in memory
+CLOUD_PIXELS_PER_VOXEL = 1.0
+CLOUD_MIN_VOXELS_ACROSS = 32          # coarser loses the cloud's shape (docs/TRADEOFFS.md)
+CLOUD_MAX_VOXELS_ACROSS = 1024        # 1024³ bricks ≈ 2 GiB: the cloud kernel's default limit
+
+# The coarse bake of negligible_species and the safety factor on its estimate (see there).
+COARSE_WAVELENGTHS = 24
+COARSE_VIEW_STEPS = 24
+COARSE_ZENITH_ROWS = 24
+COARSE_AZIMUTH_COLUMNS = 24
+COARSE_EFFECT_SAFETY = 1.25
+
+
+def _positive(value, field, *, integer=False):
+    if isinstance(value, bool):
+        raise ValueError(f"{field}: expected a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: expected a number, got {value!r}") from None
+    if not math.isfinite(number) or number <= 0:
+        raise ValueError(f"{field}: must be finite and > 0, got {value!r}")
+    if integer and number != int(number):
+        raise ValueError(f"{field}: expected an integer, got {value!r}")
+    return int(number) if integer else number
+
+
+def _check_fov(horizontal_fov_rad):
+    fov = _positive(horizontal_fov_rad, "horizontal_fov_rad")
+    if fov >= math.pi:
+        raise ValueError(f"horizontal_fov_rad: a perspective camera needs < π, got {horizontal_fov_rad!r}")
+    return fov
+
+
+def pixel_angle_rad(horizontal_fov_rad, resolution_x_px):
+    """Angle (rad) subtended by the central pixel of a perspective camera.
+
+    The image plane at focal distance f = (W/2)/tan(fov/2) pixels; the central pixel spans
+    x ∈ [−½, ½] px, so it subtends 2·atan(½/f) = 2·atan(tan(fov/2)/W).  Pixels off-axis
+    subtend less (by cos² of their angle), but the sky texture holds no detail finer than
+    the sky itself, so the centre is the criterion.
+    """
+    fov = _check_fov(horizontal_fov_rad)
+    width = _positive(resolution_x_px, "resolution_x_px", integer=True)
+    return 2.0 * math.atan(math.tan(fov / 2.0) / width)
+
+
+def sky_texture_size(horizontal_fov_rad, resolution_x_px, *, multiple=SKY_TEXTURE_MULTIPLE,
+                     min_width=SKY_TEXTURE_MIN_WIDTH, max_width=SKY_TEXTURE_MAX_WIDTH):
+    """(width, height) of an equirect sky whose texels subtend no more than one camera pixel.
+
+    An equirect texel spans 2π/W in azimuth (at the horizon, less toward the poles) and
+    π/H = 2π/W in zenith angle with H = W/2, so W ≥ 2π / :func:`pixel_angle_rad`.  W is
+    rounded **up** to a multiple of ``multiple`` (texel never larger than a pixel) and
+    clamped to [``min_width``, ``max_width``]; at the cap the texel is larger than a pixel
+    (the bench shows that the smooth sky loses little there: docs/TRADEOFFS.md).
+    """
+    multiple = _positive(multiple, "multiple", integer=True)
+    min_width = _positive(min_width, "min_width", integer=True)
+    max_width = _positive(max_width, "max_width", integer=True)
+    if min_width > max_width:
+        raise ValueError(f"min_width ({min_width}) must be <= max_width ({max_width})")
+    needed = 2.0 * math.pi / pixel_angle_rad(horizontal_fov_rad, resolution_x_px)
+    width = int(math.ceil(needed / multiple - 1e-9)) * multiple
+    width = max(min_width, min(max_width, width))
+    width += width % 2
+    return width, width // 2
+
+
+def cloud_voxel_size_m(cloud_extent_m, distance_m, horizontal_fov_rad, resolution_x_px, *,
+                       pixels_per_voxel=CLOUD_PIXELS_PER_VOXEL,
+                       min_voxels_across=CLOUD_MIN_VOXELS_ACROSS,
+                       max_voxels_across=CLOUD_MAX_VOXELS_ACROSS):
+    """Voxel edge (m) that projects to ``pixels_per_voxel`` pixels at the cloud's nearest point.
+
+    One pixel's footprint at distance d, perpendicular to the view axis, is
+    d·2·tan(fov/2)/W (the image plane's width scaled to d).  A voxel of
+    ``pixels_per_voxel`` (default 1) footprints at ``distance_m`` (the nearest point of
+    the cloud) projects to at most that many pixels anywhere on the cloud (farther parts
+    are smaller), and finer voxels add nothing the camera can resolve.  The factor 1 is the
+    pixel itself; 0.5 would give Nyquist sampling of one-pixel features, at 8× the voxels.
+    Clamped so the cloud (``cloud_extent_m``, its largest dimension) spans between
+    ``min_voxels_across`` (its shape survives) and ``max_voxels_across`` (memory) voxels;
+    a camera inside the cloud (distance 0) gets the finest.
+    """
+    extent = _positive(cloud_extent_m, "cloud_extent_m")
+    if isinstance(distance_m, bool):
+        raise ValueError(f"distance_m: expected a number, got {distance_m!r}")
+    distance = float(distance_m)
+    if not math.isfinite(distance) or distance < 0:
+        raise ValueError(f"distance_m: must be finite and >= 0, got {distance_m!r}")
+    fov = _check_fov(horizontal_fov_rad)
+    width = _positive(resolution_x_px, "resolution_x_px", integer=True)
+    factor = _positive(pixels_per_voxel, "pixels_per_voxel")
+    lo = _positive(min_voxels_across, "min_voxels_across", integer=True)
+    hi = _positive(max_voxels_across, "max_voxels_across", integer=True)
+    if lo > hi:
+        raise ValueError(f"min_voxels_across ({lo}) must be <= max_voxels_across ({hi})")
+    footprint = distance * 2.0 * math.tan(fov / 2.0) / width
+    return float(min(extent / lo, max(extent / hi, factor * footprint)))
+
+
+def projected_pixels(size_m, distance_m, horizontal_fov_rad, resolution_x_px):
+    """Pixels spanned by a length ``size_m`` seen face-on at ``distance_m`` (the inverse footprint)."""
+    return float(size_m) * resolution_x_px / (2.0 * float(distance_m) * math.tan(_check_fov(horizontal_fov_rad) / 2.0))
+
+
+def visible_sky_directions(zenith_rows=COARSE_ZENITH_ROWS, azimuth_columns=COARSE_AZIMUTH_COLUMNS):
+    """Unit directions over the sky above the horizon: rows crowd toward the horizon
+    (θ = π/2·(1 − (1 − u)²), as the sky table does, kernels/sky/table.py), azimuths uniform
+    over the whole circle, the horizon row itself included at 89.9°."""
+    u = np.linspace(0.0, 1.0, int(zenith_rows))
+    theta = np.minimum(0.5 * np.pi * (1.0 - (1.0 - u) ** 2), math.radians(89.9))
+    phi = np.linspace(-np.pi, np.pi, int(azimuth_columns), endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    return np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3)
+
+
+def species_effects(atmosphere, sun_dir, *, wavelengths=None, altitude_m=0.0, view_steps=COARSE_VIEW_STEPS,
+                    directions=None, backend="auto"):
+    """{species name: max over directions of |Y_without − Y| / Y}, the sky's luminance change
+    when that species is removed (its density multiplier set to 0).
+
+    Y is the CIE luminance weighting (:mod:`kernels.colour_space`) of the single-scattered
+    radiance of :func:`kernels.sky.spectral_radiance` (direct march with the LUT);
+    directions where the full sky is darker than 1 % of its mean (the Earth's shadow at
+    twilight; :data:`kernels.quality_model.RELATIVE_FLOOR`) are compared against that
+    floor instead, as the bench's error metric does.
+    """
+    from .sky import spectral_radiance
+
+    wavelengths_nm = np.linspace(360.0, 830.0, COARSE_WAVELENGTHS) if wavelengths is None \
+        else np.asarray(wavelengths, dtype=np.float64)
+    dirs = visible_sky_directions() if directions is None else np.asarray(directions, dtype=np.float64)
+    weights = colour_space.cmf_weights(wavelengths_nm)[1]
+
+    def luminance(model):
+        return spectral_radiance(model, wavelengths_nm, dirs, sun_dir, altitude_m, view_steps=view_steps,
+                                 backend=backend) @ weights
+
+    full = luminance(atmosphere)
+    floor = quality_model.RELATIVE_FLOOR * max(float(full.mean()), 1e-300)
+    effects = {}
+    for species in atmosphere.species:
+        if species.density_multiplier == 0.0:
+            effects[species.name] = 0.0    # already absent: removing it changes nothing, exactly
+            continue
+        without = luminance(atmosphere.with_density_multipliers({species.name: 0.0}))
+        effects[species.name] = float(np.max(np.abs(without - full) / np.maximum(full, floor)))
+    return effects
+
+
+def negligible_species(atmosphere, sun_dir, *, tolerance, wavelengths=None, altitude_m=0.0,
+                       backend="auto"):
+    """Names of the species whose removal changes the sky's luminance by less than
+    ``tolerance`` (relative, max over the visible sky), in the atmosphere's order.
+
+    Measured with a coarse bake: 24 wavelengths, 24 view steps, the sun LUT, on 24 × 24
+    directions (rows crowded toward the horizon, where removal matters most), about
+    0.1 s per species with the C path.  Why coarse is enough: both skies (with and
+    without the species) use the same quadrature, so their errors are nearly the same
+    multiplicative factor and cancel in the ratio; what remains is the error of the
+    *effect* itself, which tests/test_scene_needs.py measures against the converged
+    reference at ≤ 10 % of the effect (ozone and aerosol, sun at 3°, 60°, −4°).  A
+    species counts as negligible only if ``COARSE_EFFECT_SAFETY`` (1.25) × its coarse
+    effect is below the tolerance, which covers that 10 % with margin.  A species with
+    zero density (multiplier 0, or coefficients that vanish) changes nothing and is
+    always negligible.
+    """
+    if isinstance(tolerance, bool):
+        raise ValueError(f"tolerance: expected a number, got {tolerance!r}")
+    tol = float(tolerance)
+    if not math.isfinite(tol) or tol < 0:
+        raise ValueError(f"tolerance: must be finite and >= 0, got {tolerance!r}")
+    effects = species_effects(atmosphere, sun_dir, wavelengths=wavelengths, altitude_m=altitude_m,
+                              backend=backend)
+    return [name for name, effect in effects.items()
+            if effect == 0.0 or COARSE_EFFECT_SAFETY * effect < tol]
+
+
+def choose_sky_quality(tolerance, *, metric="relative_max", measured=None):
+    """The cheapest measured sky settings whose measured error is ≤ ``tolerance``.
+
+    ``metric``: "relative_max" (relative luminance error, max over directions and the
+    three sun situations), "relative_mean", "delta_e_max" or "delta_e_mean" (CIEDE2000 of
+    the display image); see :mod:`kernels.quality_model`.  ``measured``: rows of the
+    table (default: presets/quality/measured_sky_errors.toml, written by
+    ``bench/tradeoffs.py --write-model``).  Cost is the measured C bake time.  Returns
+    {"wavelengths", "view_steps", "table", "table_zenith", "table_azimuth",
+    "expected_error", "seconds"}; the choice is the minimum over a set that only grows with
+    the tolerance, so a looser tolerance never costs more.
+    """
+    metrics = ("relative_max", "relative_mean", "delta_e_max", "delta_e_mean")
+    if metric not in metrics:
+        raise ValueError(f"metric: expected one of {metrics}, got {metric!r}")
+    if isinstance(tolerance, bool):
+        raise ValueError(f"tolerance: expected a number, got {tolerance!r}")
+    tol = float(tolerance)
+    if not math.isfinite(tol) or tol <= 0:
+        raise ValueError(f"tolerance: must be finite and > 0, got {tolerance!r}")
+    rows = quality_model.load_measured_sky_errors() if measured is None else list(measured)
+    feasible = [row for row in rows if float(row[metric]) <= tol]
+    if not feasible:
+        best = min(float(row[metric]) for row in rows)
+        raise ValueError(f"tolerance: no measured setting reaches {metric} <= {tol:g}; the best "
+                         f"measured is {best:g}")
+    # Ties in time go to the more accurate row, then the smaller settings (deterministic).
+    row = min(feasible, key=lambda r: (float(r["seconds_c"]), float(r[metric]), int(r["wavelengths"]),
+                                       int(r["view_steps"]), r["table"]))
+    settings = quality_model.SkySettings(int(row["wavelengths"]), int(row["view_steps"]), row["table"])
+    choice = settings.as_dict()
+    choice["expected_error"] = float(row[metric])
+    choice["seconds"] = float(row["seconds_c"])
+    return choice
