@@ -20,20 +20,22 @@ Material, with σt(x) the grid value in m⁻¹ and ϖ the single-scattering albe
 The emissive fast preview (the seed project's approximation) adds volume emission
 ε = ϖ·σt·k·(E_sun·c_sun/(4π) + L̄_sky), the in-scattered radiance of the unshadowed sun
 and the mean sky scaled by k = EMISSIVE_SCALE = 0.2, and renders with one volume bounce.
-Measured against 64-bounce renders (an 800 m cumulus-humilis at 20 m voxels, 64×40 px,
-32 samples, camera 2.5 km away with the sun behind it; the scene of
-tests/test_addon_emissive.py, which re-measures the 30° row at lower cost):
+Measured against 64-bounce renders (an 800 m cumulus-humilis at 20 m voxels, 120×75 px,
+64 samples, camera 2.5 km away with the sun behind it, no clamping; the scene of
+tests/test_addon_emissive.py, which re-checks the 30° row at lower cost):
 
-    sun elevation   mean cloud RGB / reference    per-pixel mean |error|
-                    emissive     1 bounce, no ε   emissive   1 bounce
-    10°             1.32–1.40    0.17–0.20        55 %       81 %
-    30°             0.88–0.95    0.14             42 %       86 %
-    60°             0.77–0.85    0.12             31 %       88 %
+    sun elevation   mean cloud RGB / reference              per-pixel mean |error|
+                    emissive    preview (24)   1 bounce      emissive  preview  1 bounce
+    10°             1.31–1.39   0.92–0.93      0.18–0.20     51 %      8 %      81 %
+    30°             0.86–0.92   0.94           0.12          66 %      7 %      88 %
+    60°             0.69–0.76   0.94           0.12          35 %      6 %      88 %
 
-So the preview gets the overall brightness within about ±40 % while a physically lit
-single bounce keeps only 12–20 % of it; the per-pixel error is large because emission
-ignores self-shadowing (the shadowed side glows, the lit edge is too dull).  Use it for
-look development only.
+So the emissive preview gets the overall brightness within about ±40 % where a
+physically lit single bounce keeps only 12–20 % of it, but its per-pixel error is large
+because emission ignores self-shadowing (the shadowed side glows, the lit edge is too
+dull).  It was not faster than the 24 physical bounces of the preview level in these
+renders (times within ±10 % on 2 cores), so the physical preview is the default and the
+emissive mode is kept as an explicit option for comparison with the seed project.
 """
 import dataclasses
 import hashlib
@@ -56,8 +58,8 @@ MATERIAL_ROLE = "cloud_material"
 DENSITY_GRID = "density"
 # Emissive preview: the share k of the unshadowed in-scattered radiance E_sun/(4π) + L̄_sky
 # that the self-lit approximation emits.  k = 1 (the unshadowed estimate) came out 3.3×
-# (sun 30°) to 5.7× (sun 10°) too bright against 64-bounce renders; k = 0.2 splits the
-# difference (measurements in the module docstring).
+# (sun 30°) to 5.7× (sun 10°) too bright against 64-bounce renders (64×40 px, 32
+# samples); k = 0.2 splits the difference (measurements in the module docstring).
 EMISSIVE_SCALE = float(os.environ.get("SKYADDON_EMISSIVE_SCALE", "0.2"))
 # Fraction of the system's memory one cloud bake may use before it refuses.
 MEMORY_FRACTION = 0.5

@@ -34,8 +34,8 @@ class QualityPreset:
     transmission_bounces: int
     transparent_bounces: int
     volume_bounces: int              # used only when the scene has clouds
-    clamp_direct: float              # 0 = no clamping
-    clamp_indirect: float
+    clamp_direct_display: float      # display-referred (after film exposure); 0 = no clamping
+    clamp_indirect_display: float
     light_tree: bool
     view_transform: str
     look: str
@@ -58,8 +58,8 @@ _SCHEMA = (
     ("light_paths", "transmission_bounces", int, 0, 1024, "transmission_bounces"),
     ("light_paths", "transparent_bounces", int, 0, 1024, "transparent_bounces"),
     ("light_paths", "volume_bounces", int, 0, 1024, "volume_bounces"),
-    ("light_paths", "clamp_direct", float, 0.0, 1e6, "clamp_direct"),
-    ("light_paths", "clamp_indirect", float, 0.0, 1e6, "clamp_indirect"),
+    ("light_paths", "clamp_direct_display", float, 0.0, 1e6, "clamp_direct_display"),
+    ("light_paths", "clamp_indirect_display", float, 0.0, 1e6, "clamp_indirect_display"),
     ("light_paths", "light_tree", bool, None, None, "light_tree"),
     ("view", "view_transform", str, None, None, "view_transform"),
     ("view", "look", str, None, None, "look"),

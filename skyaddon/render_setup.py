@@ -2,11 +2,13 @@
 
 Only render settings change here; the scene's objects, worlds and materials stay as they
 are, except that the emissive fast preview switches the add-on's own cloud materials.
+Run it after Bake Sky: the clamps follow the film exposure the sky bake sets.
 Volume bounces are 0 when the scene has no clouds: a bounce budget for volumes costs
 time on every path even when no volume is hit (Cycles' default is 0 as well).
 """
 import bpy
 
+from . import properties
 from . import quality as quality_presets
 
 
@@ -56,8 +58,13 @@ def apply_quality(scene, quality_name, *, emissive_preview=False, has_clouds=Non
     else:
         volume_bounces = preset.volume_bounces
     cycles.volume_bounces = volume_bounces
-    cycles.sample_clamp_direct = preset.clamp_direct
-    cycles.sample_clamp_indirect = preset.clamp_indirect
+    # Cycles clamps sample values in scene-linear radiance.  The sky is in physical units
+    # (W·m⁻²·sr⁻¹, a lit cloud ~10-20), so a fixed clamp would cut real light; the preset
+    # states its clamps in display units and the film exposure converts them:
+    # display = radiance · 2^exposure  =>  radiance clamp = display clamp · 2^-exposure.
+    radiance_per_display = 2.0 ** -scene.view_settings.exposure
+    cycles.sample_clamp_direct = preset.clamp_direct_display * radiance_per_display
+    cycles.sample_clamp_indirect = preset.clamp_indirect_display * radiance_per_display
     cycles.use_light_tree = preset.light_tree
 
     scene.view_settings.view_transform = preset.view_transform
@@ -69,7 +76,9 @@ def apply_quality(scene, quality_name, *, emissive_preview=False, has_clouds=Non
         scene, volume_clipping=preset.volume_clipping, emissive=emissive_preview)
 
     if hasattr(scene, "skyaddon"):
-        scene.skyaddon.quality = preset.name
+        # A preset file outside the three UI levels still renders; the UI keeps its level.
+        if preset.name in {level[0] for level in properties.QUALITY_LEVELS}:
+            scene.skyaddon.quality = preset.name
         scene.skyaddon.emissive_preview = bool(emissive_preview)
 
     return {
@@ -81,7 +90,9 @@ def apply_quality(scene, quality_name, *, emissive_preview=False, has_clouds=Non
         "denoise": bool(cycles.use_denoising),
         "max_bounces": cycles.max_bounces,
         "volume_bounces": cycles.volume_bounces,
+        "clamp_direct": cycles.sample_clamp_direct,
         "clamp_indirect": cycles.sample_clamp_indirect,
+        "exposure_ev": scene.view_settings.exposure,
         "light_tree": bool(cycles.use_light_tree),
         "view_transform": scene.view_settings.view_transform,
         "has_clouds": bool(has_clouds),

@@ -3,7 +3,8 @@
 A thick cumulus is bright because light scatters many times inside it: one physically
 lit volume bounce keeps only a small part of the converged brightness, and the emissive
 approximation (one bounce + self-emission, skyaddon/cloud_objects.py) must land within
-the error band documented there.  Three tiny renders of one scene (module fixture).
+the error band documented there, and the preview level must keep most of the light.
+Four tiny renders of one scene (module fixture).
 """
 import math
 
@@ -58,14 +59,15 @@ def renders(tmp_path_factory):
     scene.render.image_settings.file_format = "OPEN_EXR"
     folder = tmp_path_factory.mktemp("emissive")
     out = {}
-    for name, emissive, bounces in (("reference", False, 32), ("single", False, 1),
-                                    ("emissive", True, None)):
+    for name, emissive, bounces in (("reference", False, 32), ("preview", False, None),
+                                    ("single", False, 1), ("emissive", True, None)):
         render_setup.apply_quality(scene, "preview", emissive_preview=emissive, has_clouds=True)
         scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
         scene.cycles.samples = SAMPLES
         scene.cycles.use_adaptive_sampling = False
         scene.cycles.use_denoising = False
-        scene.cycles.sample_clamp_indirect = 0.0
+        if name != "preview":      # the preview level renders exactly as shipped
+            scene.cycles.sample_clamp_indirect = 0.0
         if bounces is not None:
             scene.cycles.volume_bounces = bounces
             scene.cycles.max_bounces = max(scene.cycles.max_bounces, bounces)
@@ -96,8 +98,16 @@ def test_multiple_scattering_carries_most_of_a_cumulus_brightness(renders):
     assert np.all(ratio < 0.35)
 
 
+def test_the_preview_level_keeps_the_clouds_brightness(renders):
+    """The shipped preview settings (24 volume bounces, no clamping: a clamp cuts the
+    huge samples of Mie's forward peak) keep most of the converged cloud brightness."""
+    ratio = _cloud_mean(renders, "preview") / _cloud_mean(renders, "reference")
+    print("preview / reference:", ratio)
+    assert np.all(ratio > 0.85) and np.all(ratio < 1.1)
+
+
 def test_emissive_preview_is_within_its_documented_error(renders):
     ratio = _cloud_mean(renders, "emissive") / _cloud_mean(renders, "reference")
     print("emissive / reference:", ratio)
-    # Documented: 0.77-1.40 over sun elevations 10-60 deg; 30 deg measured 0.88-0.95.
+    # Documented: 0.69-1.39 over sun elevations 10-60 deg; 30 deg measured 0.86-0.92.
     assert np.all(ratio > 0.6) and np.all(ratio < 1.6)

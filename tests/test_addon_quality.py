@@ -34,7 +34,7 @@ def test_the_three_levels_exist_and_order_by_cost(quality):
         assert higher.volume_bounces >= lower.volume_bounces
         assert higher.sky_texture_width >= lower.sky_texture_width
     # The reference is unbiased by construction: no clamping, no denoiser.
-    assert reference.clamp_direct == reference.clamp_indirect == 0.0
+    assert reference.clamp_direct_display == reference.clamp_indirect_display == 0.0
     assert not reference.denoise
 
 
@@ -43,7 +43,7 @@ def test_the_three_levels_exist_and_order_by_cost(quality):
     ("render", "samples", 2.5, "render.samples"),
     ("render", "denoise", "yes", "render.denoise"),
     ("light_paths", "volume_bounces", -1, "light_paths.volume_bounces"),
-    ("light_paths", "clamp_indirect", float("nan"), "light_paths.clamp_indirect"),
+    ("light_paths", "clamp_indirect_display", float("nan"), "light_paths.clamp_indirect_display"),
     ("view", "view_transform", "Flimic", "view.view_transform"),
     ("sky", "texture_width", 8, "sky.texture_width"),
 ])
@@ -101,7 +101,7 @@ def test_apply_quality_sets_cycles_and_drops_volume_bounces_without_clouds(quali
         assert scene.cycles.use_denoising == preset.denoise
         assert scene.cycles.use_light_tree == preset.light_tree
         assert scene.cycles.max_bounces == preset.max_bounces
-        assert scene.cycles.sample_clamp_indirect == pytest.approx(preset.clamp_indirect)
+        assert scene.cycles.sample_clamp_indirect == pytest.approx(preset.clamp_indirect_display)
         assert scene.view_settings.view_transform == preset.view_transform
         assert scene.cycles.volume_bounces == 0 and result["has_clouds"] is False
         assert scene.skyaddon.quality == name
@@ -152,3 +152,23 @@ def test_max_bounces_must_cover_the_volume_bounces(quality):
     for name in quality.list_quality():
         preset = quality.load_quality(name)
         assert preset.max_bounces >= preset.volume_bounces
+
+
+def test_clamps_are_display_referred_through_the_film_exposure(quality, monkeypatch, tmp_path):
+    """A clamp in display units must become the same clamp after exposure: at -5 EV a
+    display value v is the radiance v·2^5, so Cycles' (radiance) clamp scales by 32."""
+    render_setup = addon_module("skyaddon.render_setup")
+    scene = reset_scene()
+    text = open(f"{quality.PRESET_DIR}/preview.toml", encoding="utf-8").read()
+    text = text.replace("clamp_indirect_display = 0.0", "clamp_indirect_display = 10.0")
+    (tmp_path / "clamped.toml").write_text(text, encoding="utf-8")
+    monkeypatch.setattr(quality, "PRESET_DIR", str(tmp_path))
+    assert quality.load_quality("clamped").clamp_indirect_display == 10.0
+    for exposure in (0.0, -5.0, 3.0):
+        scene.view_settings.exposure = exposure
+        result = render_setup.apply_quality(scene, "clamped")
+        expected = 10.0 * 2.0 ** -exposure
+        assert scene.cycles.sample_clamp_indirect == pytest.approx(expected, rel=1e-6)
+        assert result["clamp_indirect"] == pytest.approx(expected, rel=1e-6)
+        # What the clamp means on screen does not change with the exposure.
+        assert scene.cycles.sample_clamp_indirect * 2.0 ** exposure == pytest.approx(10.0)
