@@ -73,8 +73,24 @@ class QualityError(ValueError):
 
 
 def list_quality():
-    """Names of the quality presets, sorted."""
-    return sorted(f[:-5] for f in os.listdir(PRESET_DIR) if f.endswith(".toml"))
+    """Names of the quality presets, sorted.
+
+    The folder also holds other TOML data (the kernels' measured error tables), so a
+    file counts as a quality level only when it has the ``[render]`` and
+    ``[light_paths]`` tables of one; whether it is a valid one is load_quality's job.
+    """
+    names = []
+    for filename in os.listdir(PRESET_DIR):
+        if not filename.endswith(".toml"):
+            continue
+        try:
+            with open(os.path.join(PRESET_DIR, filename), "rb") as handle:
+                data = tomllib.load(handle)
+        except (OSError, tomllib.TOMLDecodeError):
+            continue
+        if isinstance(data.get("render"), dict) and isinstance(data.get("light_paths"), dict):
+            names.append(filename[:-5])
+    return sorted(names)
 
 
 def _check(value, section, key, kind, low, high, source):

@@ -69,6 +69,17 @@ def test_missing_and_unknown_keys_are_refused(quality):
         quality.load_quality("../preview")
 
 
+def test_other_toml_data_in_the_folder_is_not_a_quality_level(quality, monkeypatch, tmp_path):
+    for name in ("preview", "final"):
+        (tmp_path / f"{name}.toml").write_bytes(
+            open(f"{quality.PRESET_DIR}/{name}.toml", "rb").read())
+    (tmp_path / "measured_errors.toml").write_text("[meta]\nsituations = []\n")
+    monkeypatch.setattr(quality, "PRESET_DIR", str(tmp_path))
+    assert quality.list_quality() == ["final", "preview"]
+    with pytest.raises(quality.QualityError, match="unknown section or key 'meta'"):
+        quality.load_quality("measured_errors")
+
+
 @settings(max_examples=60, deadline=None)
 @given(samples=st.one_of(st.integers(-10, 10 ** 9), st.floats(allow_nan=True)),
        bounces=st.integers(-5, 2000))
