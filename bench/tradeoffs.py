@@ -32,7 +32,6 @@ REPO = os.path.dirname(BENCH_DIR)
 if REPO not in sys.path:  # a script in bench/, run as `python bench/tradeoffs.py` (not the add-on)
     sys.path.insert(0, REPO)
 
-from kernels import atmosphere as atmosphere_module  # noqa: E402
 from kernels import quality_model, scene_needs, sky  # noqa: E402
 from kernels.sky import optical_depth  # noqa: E402
 
@@ -71,19 +70,9 @@ class Situation:
 
 
 def scene_situations():
-    """The default scene's sunset (presets/scenes/skyline-sunset.toml), a 60° midday and a −4°
-    twilight at the same azimuth, all with the default scene's atmosphere."""
-    import tomllib
-
-    with open(os.path.join(REPO, "presets", "scenes", "skyline-sunset.toml"), "rb") as handle:
-        scene = tomllib.load(handle)["sky"]
-    model = atmosphere_module.load_preset(scene["atmosphere"])
-    model = model.with_density_multipliers(scene.get("density_multipliers", {}))
-    model = model.with_ground_albedo(scene.get("ground_albedo", model.ground_albedo))
-    azimuth = float(scene["sun_azimuth_deg"])
-    situations = [Situation("sunset", float(scene["sun_elevation_deg"]), azimuth),
-                  Situation("midday", 60.0, azimuth), Situation("twilight", -4.0, azimuth)]
-    return model, situations
+    """The atmosphere and situations of kernels.quality_model.measurement_situations()."""
+    model, situations = quality_model.measurement_situations()
+    return model, [Situation(*item) for item in situations]
 
 
 def pareto_front(times, errors):
@@ -212,7 +201,7 @@ def sky_section(args, context):
         grid = [(w, s, t) for w in (8, 16, 32) for s in (8, 16, 32) for t in ("small", "default")]
     else:
         grid = [(w, s, t) for w in (4, 6, 8, 12, 16, 24, 32, 48, 64) for s in (4, 8, 16, 32, 64, 128)
-                for t in ("coarse", "small", "default")]
+                for t in ("coarse", "small", "default", "fine")]
     model_rows = []
     started = time.perf_counter()
     for wavelengths, steps, table_name in grid:

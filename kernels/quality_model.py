@@ -89,6 +89,32 @@ class SkySettings:
                 "table": self.table, "table_zenith": list(zenith), "table_azimuth": int(azimuth)}
 
 
+# ----- the situations measured ----------------------------------------------------------
+SCENE_PRESET_PATH = os.path.join(REPO_DIR, "presets", "scenes", "skyline-sunset.toml")
+MIDDAY_ELEVATION_DEG = 60.0
+TWILIGHT_ELEVATION_DEG = -4.0
+
+
+def measurement_situations():
+    """(atmosphere, [(name, sun elevation °, sun azimuth °), ...]) that the error model is measured in.
+
+    The default scene's sky (presets/scenes/skyline-sunset.toml: its atmosphere preset,
+    density multipliers and ground albedo) with its sunset sun, a 60° midday and a −4°
+    civil twilight at the same azimuth.
+    """
+    from . import atmosphere as atmosphere_module
+
+    with open(SCENE_PRESET_PATH, "rb") as handle:
+        scene = tomllib.load(handle)["sky"]
+    model = atmosphere_module.load_preset(scene["atmosphere"])
+    model = model.with_density_multipliers(scene.get("density_multipliers", {}))
+    model = model.with_ground_albedo(scene.get("ground_albedo", model.ground_albedo))
+    azimuth = float(scene["sun_azimuth_deg"])
+    return model, [("sunset", float(scene["sun_elevation_deg"]), azimuth),
+                   ("midday", MIDDAY_ELEVATION_DEG, azimuth),
+                   ("twilight", TWILIGHT_ELEVATION_DEG, azimuth)]
+
+
 # ----- directions and the converged reference -------------------------------------------
 def reference_pixels(count, sun_dir, seed=0, width=ERROR_IMAGE_SIZE[0], height=ERROR_IMAGE_SIZE[1]):
     """(rows, cols) of ``count`` upper-hemisphere pixels of a width×height equirect.
@@ -162,7 +188,8 @@ def display_exposure(reference_rgb, working_space="Linear Rec.709"):
 def tone_map(rgb, exposure):
     """Display values in [0, 1): Reinhard et al. 2002 eq. 3, x/(1 + x), per channel of exposure·RGB."""
     exposed = np.maximum(np.asarray(rgb, dtype=np.float64) * float(exposure), 0.0)
-    return exposed / (1.0 + exposed)
+    # 1 − 1/(1 + x) equals x/(1 + x) but stays monotone in floating point for huge x.
+    return 1.0 - 1.0 / (1.0 + exposed)
 
 
 def display_lab(rgb, exposure):
