@@ -6,7 +6,7 @@ error table presets/quality/measured_sky_errors.toml that
 ``kernels.scene_needs.choose_sky_quality`` reads.
 
     .venv/bin/python bench/tradeoffs.py                 # everything (~3-5 minutes on 2 cores)
-    .venv/bin/python bench/tradeoffs.py --quick         # ~30 s, fewer settings and samples
+    .venv/bin/python bench/tradeoffs.py --quick         # ~30 s, fewer settings; prints only (--doc writes)
     .venv/bin/python bench/tradeoffs.py --write-model   # also rewrite the measured table
 
 Sections are functions ``section(args, context) -> Section``; ``SECTIONS`` lists the sky and
@@ -183,10 +183,12 @@ def sky_section(args, context):
         "against twice the steps, first 60 directions",
         ["situation", "rel max", "ΔE00 max"], check_rows))
 
-    def measure(settings, backends=("c",), timing_situation=None):
+    def measure(settings, backends=("c",), timing_situation=None, repeats=1):
         per, seconds = {}, {}
         for situation in situations:
             t_c, bake = _timed_sky_bake(model, situation.sun_dir, settings, width, height, "c")
+            for _ in range(repeats - 1):   # best of `repeats`: the machine is shared
+                t_c = min(t_c, _timed_sky_bake(model, situation.sun_dir, settings, width, height, "c")[0])
             seconds.setdefault("c", 0.0)
             seconds["c"] = max(seconds["c"], t_c)
             rows, cols, reference, exposure = refs[situation.name]
@@ -206,7 +208,7 @@ def sky_section(args, context):
     started = time.perf_counter()
     for wavelengths, steps, table_name in grid:
         settings = quality_model.SkySettings(wavelengths, steps, table_name)
-        per, seconds = measure(settings)
+        per, seconds = measure(settings, repeats=1 if args.quick else 2)
         worst = _worst(per)
         row = {"wavelengths": wavelengths, "view_steps": steps, "table": table_name,
                "seconds_c": round(seconds["c"], 5)}
@@ -480,6 +482,8 @@ def cloud_section(args, context):
             numpy_seconds = _timed_cloud_bake(description, voxel, "numpy", folder, repeats=1)[0] \
                 if n <= numpy_max else None
             errors = _cloud_errors(probe.compare(dense), ref_sample, sigma_max)
+            section.results.setdefault("voxel size", []).append(
+                dict(value=n, voxel_m=voxel, seconds_c=seconds, seconds_numpy=numpy_seconds, **errors))
             c_times.append(seconds)
             rms.append(errors["sigma_rms_relative"])
             rows.append([n, f"{voxel:.2f}", _fmt(numpy_seconds, "s"), _fmt(seconds, "s"),
@@ -489,6 +493,7 @@ def cloud_section(args, context):
         rows.append([f"{reference_n} (reference)", f"{ref_voxel:.2f}", "—", _fmt(ref_seconds, "s"),
                      f"{ref_result.active_voxel_count:,}", "0", "0", "0", "0"])
         fig_rows["voxel size"] = (c_times, rms, [str(n) for n in sizes])
+        section.results["reference voxels"] = reference_n
         columns = ["σt RMS (m⁻¹)", "σt RMS / σt_max", "|ΔT| mean", "|ΔT| max"]
         section.tables.append(Table(
             f"Cloud voxel size (cumulus-humilis, 800 m, 6 fBm + 2 Worley + 2 warp octaves, seed 1); "
@@ -509,6 +514,7 @@ def cloud_section(args, context):
                 variant = description.with_noise(**{field: value})
                 seconds, dense, result = _timed_cloud_bake(variant, voxel, "c", folder)
                 errors = _cloud_errors(probe.compare(dense), r_sample, sigma_max)
+                section.results.setdefault(knob, []).append(dict(value=value, seconds_c=seconds, **errors))
                 c_times.append(seconds)
                 rms.append(errors["sigma_rms_relative"])
                 rows.append([value, _fmt(seconds, "s"), _fmt(errors["sigma_rms"], "sci"),
@@ -539,6 +545,74 @@ def cloud_section(args, context):
     return section
 
 
+def findings(context):
+    """Markdown bullets that read the measured numbers (regenerated with every run)."""
+    results = context["results"]
+    names = [s.name for s in context["situations"]]
+    lines = ["## Findings", ""]
+    rows = results.get("Sky", {}).get("model_rows", [])
+    if rows:
+        def cheapest(key, tolerance):
+            within = [r for r in rows if r[key] <= tolerance]
+            return min(within, key=lambda r: r["seconds_c"]) if within else None
+
+        def describe(row):
+            return f"{row['wavelengths']} wavelengths / {row['view_steps']} steps / {row['table']} table " \
+                   f"({row['seconds_c']:.3f} s)"
+
+        default = [r for r in rows if (r["wavelengths"], r["view_steps"], r["table"]) == (32, 32, "default")]
+        if default:
+            d = default[0]
+            lines.append("* **Sky, the default quality** (32 wavelengths, 32 steps, default table): max relative "
+                         "error " + ", ".join(f"{n} {100 * d[f'relative_max_{n}']:.2g} %" for n in names)
+                         + f"; ΔE00 max {d['delta_e_max']:.2g}.")
+        for tolerance in (0.01, 0.02, 0.05):
+            parts = []
+            for name in names:
+                row = cheapest(f"relative_max_{name}", tolerance)
+                parts.append(f"{name}: " + (describe(row) if row else "not reached"))
+            lines.append(f"* **Sky, cheapest within {100 * tolerance:g} % max relative error**, per situation — "
+                         + "; ".join(parts) + ".")
+        lines.append("* The twilight sky is what needs resolution: its error is in the Earth's shadow near the "
+                     "antisolar horizon, a sharp feature in both view zenith and relative azimuth that the 2D "
+                     "table interpolates; more view steps or wavelengths do not reduce it, the fine table "
+                     "(192+32 rows × 64 columns) does.  Sunset and midday are limited by view steps and "
+                     "wavelengths instead.")
+    texture = results.get("Sky", {}).get("texture_errors", {})
+    if texture:
+        lines.append("* **Sky texture**: mean interpolation error " + ", ".join(
+            f"{size}: {100 * e['relative_mean']:.2g} % (p99 {100 * e['relative_p99']:.2g} %)"
+            for size, e in texture.items()) + ".  The max is set by the few directions whose bilinear "
+                     "footprint straddles the horizon (sky on one side, ground on the other) or the aerosol "
+                     "peak next to the sun; the camera-resolution rule (kernels.scene_needs.sky_texture_size) "
+                     "asks 11 776 px for the default 1920 px camera, where 2048 already has a mean error "
+                     "far below 1 %.")
+    clouds = results.get("Clouds", {})
+    voxel_rows = clouds.get("voxel size", [])
+    if voxel_rows:
+        ok = [r for r in voxel_rows if r["sigma_rms_relative"] <= 0.01]
+        ok_t = [r for r in voxel_rows if r["transmittance_mean"] <= 0.01]
+        lines.append("* **Cloud voxel size**: σt RMS within 1 % of σt_max from "
+                     + (f"{ok[0]['value']} voxels across ({ok[0]['voxel_m']:.1f} m, {ok[0]['seconds_c']:.2f} s)"
+                        if ok else "none measured")
+                     + "; mean transmittance error ≤ 0.01 from "
+                     + (f"{ok_t[0]['value']} voxels across ({ok_t[0]['voxel_m']:.1f} m, {ok_t[0]['seconds_c']:.2f} s)"
+                        if ok_t else "none measured")
+                     + f" (reference {clouds.get('reference voxels')}).  The RMS falls about linearly with the "
+                       "voxel size: the edge of the cloud is a thin shell whose misplacement dominates.")
+    octave_rows = clouds.get("fBm octaves", [])
+    if len(octave_rows) > 2:
+        ratios = [b["sigma_rms"] / a["sigma_rms"] for a, b in zip(octave_rows, octave_rows[1:])
+                  if b["value"] == a["value"] + 1 and a["sigma_rms"] > 0]
+        lines.append(f"* **fBm octaves**: each added octave divides the σt RMS by about "
+                     f"{1 / np.median(ratios):.2f} (median), the gain ½ of fBm: the error of stopping at k "
+                     "octaves is the omitted tail, ∝ gainᵏ.  Octaves finer than the voxel still change the "
+                     "point-sampled values (they alias), so they are not free to drop, but their effect on "
+                     "transmittance is already below 1e-3 mean at 5 octaves.")
+    lines.append("")
+    return lines
+
+
 SECTIONS = [sky_section, cloud_section]
 
 
@@ -565,8 +639,8 @@ def print_table(table):
         print(table.note)
 
 
-def markdown(sections, header):
-    lines = [header]
+def markdown(sections, header, extra_lines=()):
+    lines = [header] + list(extra_lines)
     for section in sections:
         lines += ["", f"## {section.name}", ""]
         if section.intro:
@@ -624,6 +698,7 @@ def main(argv=None):
     parser.add_argument("--write-model", action="store_true",
                         help="write presets/quality/measured_sky_errors.toml from this run")
     parser.add_argument("--no-doc", action="store_true", help="do not rewrite docs/TRADEOFFS.md")
+    parser.add_argument("--doc", action="store_true", help="rewrite docs/TRADEOFFS.md even with --quick")
     parser.add_argument("--no-cycles", action="store_true", help="skip bench/tradeoffs_cycles.py")
     args = parser.parse_args(argv)
     started = time.perf_counter()
@@ -649,7 +724,7 @@ def main(argv=None):
                 "reference": "direct march, 96 wavelengths, 256 view steps, 128 sun steps, NumPy",
                 "directions_per_situation": 200 if args.quick else 600}
         print("wrote", quality_model.write_measured_sky_errors(rows, meta))
-    if not args.no_doc:
+    if not args.no_doc and (args.doc or not args.quick):
         import datetime
         header = DOC_HEADER.format(
             quick=" --quick" if args.quick else "", date=datetime.date.today().isoformat(),
@@ -657,7 +732,7 @@ def main(argv=None):
             load=", ".join(f"{v:.1f}" for v in os.getloadavg()), seconds=seconds,
             situations=", ".join(f"{s.sun_elevation_deg:g}° ({s.name})" for s in situations)
                        + f", azimuth {situations[0].sun_azimuth_deg:g}°")
-        write_atomic(DOC_PATH, markdown(sections, header))
+        write_atomic(DOC_PATH, markdown(sections, header, findings(context)))
         print("wrote", DOC_PATH)
 
 

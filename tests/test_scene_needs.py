@@ -35,7 +35,7 @@ def test_halving_the_resolution_halves_the_texture_width(fov, resolution):
     uncapped = dict(min_width=256, max_width=1 << 20)
     full, _ = scene_needs.sky_texture_size(fov, resolution, **uncapped)
     half, _ = scene_needs.sky_texture_size(fov, resolution // 2, **uncapped)
-    if half > 256:  # not clamped at the minimum
+    if half > 256 and full < 1 << 20:  # neither clamped
         # Both are the needed width rounded up to 256; halving the pixel count (more than) halves it.
         assert abs(half - full / 2) <= scene_needs.SKY_TEXTURE_MULTIPLE + 1e-9
     assert half <= full
@@ -56,7 +56,8 @@ def test_sky_texture_size_of_the_default_camera_from_geometry():
     assert 2 * math.pi / pixel == pytest.approx(11728.6, abs=0.1)
     assert scene_needs.sky_texture_size(DEFAULT_FOV, 1920, max_width=16384) == (11776, 5888)
     assert scene_needs.sky_texture_size(DEFAULT_FOV, 1920) == (8192, 4096)
-    assert scene_needs.sky_texture_size(DEFAULT_FOV, 960, max_width=16384) == (6144, 3072)
+    # 960 px: 5 864.3 texels needed → 23 × 256 = 5 888.
+    assert scene_needs.sky_texture_size(DEFAULT_FOV, 960, max_width=16384) == (5888, 2944)
 
 
 @pytest.mark.parametrize("kwargs, field", [
