@@ -21,6 +21,7 @@ import datetime
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 import time
@@ -167,7 +168,7 @@ def run(request, *, log=_stderr):
             # The emissive preview's glow follows the sun colour: refresh the materials
             # (the density grids come from the cache).
             stages.run("bake clouds", bake_clouds, scene, request, log, detail=tag)
-        stages.run("render", render, scene, detail=tag)
+        stages.run("render", render, scene, log, detail=tag)
         name = plan["basename"] if len(elevations) == 1 else f"{plan['basename']}_f{frame_index:03d}"
         save_blend_to = plan["save_blend"] if frame_index == 0 else ""
         outputs = stages.run("write outputs", write_outputs, scene, plan["out_dir"], name, save_blend_to,
@@ -483,8 +484,22 @@ def camera_parameters(scene):
     }
 
 
-def render(scene):
-    bpy.ops.render.render(write_still=False, scene=scene.name)
+def render(scene, log=_stderr):
+    """Render with Cycles, logging the sample count at every 10 % (long final renders)."""
+    progress = _progress_printer(log, "render")
+
+    def on_stats(stats):
+        # Cycles reports e.g. "... | Sample 16/64" (ANCHORS: background render_stats).
+        text = stats if isinstance(stats, str) else str(stats)
+        match = re.search(r"Sample (\d+)/(\d+)", text)
+        if match and int(match.group(2)) > 0:
+            progress(int(match.group(1)) / int(match.group(2)), match.group(0))
+
+    bpy.app.handlers.render_stats.append(on_stats)
+    try:
+        bpy.ops.render.render(write_still=False, scene=scene.name)
+    finally:
+        bpy.app.handlers.render_stats.remove(on_stats)
 
 
 def write_outputs(scene, out_dir, name, save_blend_to=""):
