@@ -117,7 +117,7 @@ def _pareto_axes(axes, times, errors, labels, title, ylabel):
     errors = np.maximum(np.asarray(errors, dtype=float), 1e-12)
     axes.scatter(times, errors, s=12, c="0.6", label="setting")
     front = pareto_front(times, errors)
-    axes.plot(times[front], errors[front], "o-", color="C3", ms=5, label="Pareto front")
+    axes.plot(times[front], errors[front], "o-", color="C3", ms=5, drawstyle="steps-post", label="Pareto front")
     for index in front:
         axes.annotate(labels[index], (times[index], errors[index]), fontsize=6, xytext=(3, 3),
                       textcoords="offset points")
@@ -501,7 +501,7 @@ def cloud_section(args, context):
             ["voxels across", "voxel m", "NumPy s", "C s", "active voxels"] + columns, rows))
 
         # Noise octaves (fBm) and warp octaves at a fixed voxel.
-        fixed_n = 64 if args.quick else 128
+        fixed_n = 64 if args.quick else 96
         voxel = _voxel_for(description, fixed_n)
         for knob, values, reference_value, field in (
                 ("fBm octaves", [0, 1, 2, 3, 4, 5, 6, 8] if not args.quick else [0, 2, 4, 6], 10, "octaves"),
@@ -513,18 +513,21 @@ def cloud_section(args, context):
             for value in values:
                 variant = description.with_noise(**{field: value})
                 seconds, dense, result = _timed_cloud_bake(variant, voxel, "c", folder)
+                numpy_seconds = None if args.quick else \
+                    _timed_cloud_bake(variant, voxel, "numpy", folder, repeats=1)[0]
                 errors = _cloud_errors(probe.compare(dense), r_sample, sigma_max)
-                section.results.setdefault(knob, []).append(dict(value=value, seconds_c=seconds, **errors))
+                section.results.setdefault(knob, []).append(
+                    dict(value=value, seconds_c=seconds, seconds_numpy=numpy_seconds, **errors))
                 c_times.append(seconds)
                 rms.append(errors["sigma_rms_relative"])
-                rows.append([value, _fmt(seconds, "s"), _fmt(errors["sigma_rms"], "sci"),
+                rows.append([value, _fmt(numpy_seconds, "s"), _fmt(seconds, "s"), _fmt(errors["sigma_rms"], "sci"),
                              _fmt(errors["sigma_rms_relative"], "pct"), _fmt(errors["transmittance_mean"], "sci"),
                              _fmt(errors["transmittance_max"], "sci")])
-            rows.append([f"{reference_value} (reference)", _fmt(r_seconds, "s"), "0", "0", "0", "0"])
+            rows.append([f"{reference_value} (reference)", "—", _fmt(r_seconds, "s"), "0", "0", "0", "0"])
             fig_rows[knob] = (c_times, rms, [str(v) for v in values])
             section.tables.append(Table(
                 f"Cloud {knob} at {fixed_n} voxels across ({voxel:.2f} m), C path; reference {reference_value}",
-                [knob, "C s"] + columns, rows))
+                [knob, "NumPy s", "C s"] + columns, rows))
     figure, axes = plt.subplots(1, 3, figsize=(14, 4))
     for ax, (knob, (c_times, rms, labels)) in zip(axes, fig_rows.items()):
         _pareto_axes(ax, c_times, rms, labels, f"cloud: {knob}", "σt RMS / σt_max")
@@ -604,11 +607,22 @@ def findings(context):
     if len(octave_rows) > 2:
         ratios = [b["sigma_rms"] / a["sigma_rms"] for a, b in zip(octave_rows, octave_rows[1:])
                   if b["value"] == a["value"] + 1 and a["sigma_rms"] > 0]
+        small = [r for r in octave_rows if r["transmittance_mean"] < 1e-3]
         lines.append(f"* **fBm octaves**: each added octave divides the σt RMS by about "
-                     f"{1 / np.median(ratios):.2f} (median), the gain ½ of fBm: the error of stopping at k "
+                     f"{1 / np.median(ratios):.2f} (median), close to 1/gain = 2: the error of stopping at k "
                      "octaves is the omitted tail, ∝ gainᵏ.  Octaves finer than the voxel still change the "
-                     "point-sampled values (they alias), so they are not free to drop, but their effect on "
-                     "transmittance is already below 1e-3 mean at 5 octaves.")
+                     "point-sampled values (they alias), so they are not free to drop; the mean "
+                     "transmittance error falls below 1e-3 from "
+                     + (f"{small[0]['value']} octaves" if small else "no measured count") + ".")
+    warp_rows = clouds.get("warp octaves", [])
+    if warp_rows:
+        by_value = {r["value"]: r for r in warp_rows}
+        if 0 in by_value and 2 in by_value:
+            share = 1.0 - by_value[0]["seconds_c"] / max(by_value[2]["seconds_c"], 1e-9)
+            lines.append(f"* **Warp**: the preset's 2 warp octaves cost {100 * share:.0f} % of the C bake "
+                         f"against none (noisy: the machine is shared); dropping them moves σt by "
+                         f"{100 * by_value[0]['sigma_rms_relative']:.2g} % of σt_max RMS — a different cloud, "
+                         "not a coarser one.")
     lines.append("")
     return lines
 
@@ -685,6 +699,12 @@ XYZ → Lab (D65).  The reference marches each direction directly (no 2D table),
 256 view steps and the sun's optical depth integrated directly with 128 steps (no LUT).  Bake
 times are whole `bake_equirect` calls with the sun LUT rebuilt (cold), the slowest situation; NumPy
 times at the sunset.  "Worst situation" errors are the maximum over the three.
+
+Times were taken while other engineers' jobs shared the two cores: each sky setting is the best of
+two bakes per situation, but neighbouring rows can still swap by ~20 %.  Adding a Cycles section:
+`bench/tradeoffs_cycles.py` defining `cycles_section(args, context) -> Section` (this file's
+`Section`/`Table`) is picked up automatically; `context` holds the atmosphere, the situations and
+the sky and cloud results.
 
 How the kernels use these numbers: `kernels.scene_needs.choose_sky_quality(tolerance)` picks the
 cheapest row of the error model (written by `--write-model` to

@@ -197,14 +197,17 @@ def negligible_species(atmosphere, sun_dir, *, tolerance, wavelengths=None, alti
             if effect == 0.0 or COARSE_EFFECT_SAFETY * effect < tol]
 
 
-def choose_sky_quality(tolerance, *, metric="relative_max", measured=None):
+def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, measured=None):
     """The cheapest measured sky settings whose measured error is ≤ ``tolerance``.
 
     ``metric``: "relative_max" (relative luminance error, max over directions and the
     three sun situations), "relative_mean", "delta_e_max" or "delta_e_mean" (CIEDE2000 of
     the display image); see :mod:`kernels.quality_model`.  ``measured``: rows of the
     table (default: presets/quality/measured_sky_errors.toml, written by
-    ``bench/tradeoffs.py --write-model``).  Cost is the measured C bake time.  Returns
+    ``bench/tradeoffs.py --write-model``).  ``situation``: None (the worst of the measured
+    situations) or one of them ("sunset", "midday", "twilight"; metrics "relative_max" and
+    "delta_e_max" only): a scene whose sun is high can then use cheaper settings than the
+    twilight, whose Earth shadow needs the fine table.  Cost is the measured C bake time.  Returns
     {"wavelengths", "view_steps", "table", "table_zenith", "table_azimuth",
     "expected_error", "seconds"}; the choice is the minimum over a set that only grows with
     the tolerance, so a looser tolerance never costs more.
@@ -218,6 +221,12 @@ def choose_sky_quality(tolerance, *, metric="relative_max", measured=None):
     if not math.isfinite(tol) or tol <= 0:
         raise ValueError(f"tolerance: must be finite and > 0, got {tolerance!r}")
     rows = quality_model.load_measured_sky_errors() if measured is None else list(measured)
+    if situation is not None:
+        key = f"{metric}_{situation}"
+        if metric not in ("relative_max", "delta_e_max") or key not in rows[0]:
+            raise ValueError(f"situation: no measured column '{key}' (situations are measured for "
+                             f"relative_max and delta_e_max: sunset, midday, twilight)")
+        metric = key
     feasible = [row for row in rows if float(row[metric]) <= tol]
     if not feasible:
         best = min(float(row[metric]) for row in rows)

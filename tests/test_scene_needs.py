@@ -252,6 +252,13 @@ def test_chosen_sky_quality_meets_the_tolerance_when_remeasured(references, tole
         errors = quality_model.sky_errors(image[rows, cols], reference, quality_model.display_exposure(reference))
         measured_errors[name] = errors["relative_max"]
     assert max(measured_errors.values()) <= tolerance, (choice, measured_errors)
+    # The per-situation choice, re-measured in its own situation.
+    for name, sun, rows, cols, reference in situations:
+        own = scene_needs.choose_sky_quality(tolerance, situation=name)
+        own_settings = quality_model.SkySettings(own["wavelengths"], own["view_steps"], own["table"])
+        image = sky.bake_equirect(model, sun, width, height, **own_settings.bake_arguments()).image
+        errors = quality_model.sky_errors(image[rows, cols], reference, quality_model.display_exposure(reference))
+        assert errors["relative_max"] <= tolerance, (name, own, errors)
 
 
 @settings(max_examples=200, deadline=None)
@@ -266,6 +273,19 @@ def test_a_looser_tolerance_never_costs_more(measured, a, b, metric):
     loose_choice = scene_needs.choose_sky_quality(loose, metric=metric, measured=measured)
     assert loose_choice["seconds"] <= tight_choice["seconds"]
     assert tight_choice["expected_error"] <= tight and loose_choice["expected_error"] <= loose
+
+
+@pytest.mark.parametrize("tolerance", [0.02, 0.05, 0.1])
+def test_a_single_situation_never_costs_more_than_the_worst_case(measured, tolerance):
+    worst = scene_needs.choose_sky_quality(tolerance, measured=measured)
+    for name in ("sunset", "midday", "twilight"):
+        choice = scene_needs.choose_sky_quality(tolerance, situation=name, measured=measured)
+        assert choice["seconds"] <= worst["seconds"]
+        row = next(r for r in measured if (r["wavelengths"], r["view_steps"], r["table"]) ==
+                   (choice["wavelengths"], choice["view_steps"], choice["table"]))
+        assert row[f"relative_max_{name}"] <= tolerance
+    with pytest.raises(ValueError, match="situation"):
+        scene_needs.choose_sky_quality(tolerance, situation="dawn", measured=measured)
 
 
 def test_choice_is_the_cheapest_within_tolerance(measured):
