@@ -571,6 +571,10 @@ def write_json_atomic(path, data):
         with os.fdopen(handle, "w", encoding="utf-8") as stream:
             json.dump(_jsonable(data), stream, indent=2, sort_keys=False, allow_nan=False)
             stream.write("\n")
+        # mkstemp creates the file 0600; give the report the permissions of any new file.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):
