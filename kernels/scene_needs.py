@@ -176,14 +176,16 @@ def negligible_species(atmosphere, sun_dir, *, tolerance, wavelengths=None, alti
 
     Measured with a coarse bake: 24 wavelengths, 24 view steps, the sun LUT, on 24 × 24
     directions (rows crowded toward the horizon, where removal matters most), about
-    0.1 s per species with the C path.  Why coarse is enough: both skies (with and
-    without the species) use the same quadrature, so their errors are nearly the same
-    multiplicative factor and cancel in the ratio; what remains is the error of the
-    *effect* itself, which tests/test_scene_needs.py measures against the converged
-    reference at ≤ 10 % of the effect (ozone and aerosol, sun at 3°, 60°, −4°).  A
-    species counts as negligible only if ``COARSE_EFFECT_SAFETY`` (1.25) × its coarse
-    effect is below the tolerance, which covers that 10 % with margin.  A species with
-    zero density (multiplier 0, or coefficients that vanish) changes nothing and is
+    0.05 s for all species of earth-clear with the C path.  Why coarse is enough: both
+    skies (with and without the species) use the same quadrature, so their errors are
+    nearly the same multiplicative factor and cancel in the ratio; what remains is the
+    error of the *effect* itself.  Against the converged reference (docs/TRADEOFFS.md,
+    "Model only what the scene needs") it is ≤ 1.5 % of the effect for ozone and aerosol
+    at 3°, 60° and −4° (tests/test_scene_needs.py asserts ≤ 10 %), and 11 % for air at
+    −4°, where the effect is 200 %, far above any useful tolerance.  A species counts as
+    negligible only if ``COARSE_EFFECT_SAFETY`` (1.25) × its coarse effect is below the
+    tolerance, which covers those errors with margin.  A species with zero density
+    (multiplier 0, or coefficients or a profile that vanish) changes nothing and is
     always negligible.
     """
     if isinstance(tolerance, bool):
