@@ -261,7 +261,8 @@ def sky_section(args, context):
                                 _fmt(choice["expected_error"], "pct")])
         except ValueError:
             choice_rows.append([_fmt(tolerance, "pct"), "—", "—", "—", "—", "unreachable"])
-    section.tables.append(Table("choose_sky_quality(tolerance) on this run's table (metric relative_max)",
+    section.tables.append(Table("choose_sky_quality(tolerance) on this run's table (metric relative_max, "
+                                "ΔE00 max ≤ 1, worst of the three situations)",
                                 ["tolerance", "wavelengths", "view steps", "table", "C s", "measured error"],
                                 choice_rows))
 
@@ -629,11 +630,21 @@ def findings(context):
                          + f"; ΔE00 max {d['delta_e_max']:.2g}.")
         for tolerance in (0.01, 0.02, 0.05):
             parts = []
-            for name in names:
-                row = cheapest(f"relative_max_{name}", tolerance)
-                parts.append(f"{name}: " + (describe(row) if row else "not reached"))
-            lines.append(f"* **Sky, cheapest within {100 * tolerance:g} % max relative error**, per situation — "
-                         + "; ".join(parts) + ".")
+            for name in names + [None]:
+                try:
+                    choice = scene_needs.choose_sky_quality(tolerance, situation=name, measured=rows)
+                    text = f"{choice['wavelengths']} wavelengths / {choice['view_steps']} steps / " \
+                           f"{choice['table']} table ({choice['seconds']:.3f} s)"
+                except ValueError:
+                    text = "not reached"
+                parts.append(f"{name or 'all three'}: {text}")
+            lines.append(f"* **Sky, cheapest within {100 * tolerance:g} % max relative error and ΔE00 ≤ "
+                         f"{scene_needs.MAX_DELTA_E:g}** (choose_sky_quality) — " + "; ".join(parts) + ".")
+        blind = cheapest("relative_max_midday", 0.05)
+        if blind:
+            lines.append(f"* Luminance alone is blind to colour: the cheapest midday setting within 5 % in "
+                         f"luminance is {describe(blind)}, with ΔE00 max {blind['delta_e_max_midday']:.2g}; "
+                         "hence the ΔE00 condition.")
         lines.append("* The twilight sky is what needs resolution: its error is in the Earth's shadow near the "
                      "antisolar horizon, a sharp feature in both view zenith and relative azimuth that the 2D "
                      "table interpolates; more view steps or wavelengths do not reduce it, the fine table "

@@ -121,7 +121,11 @@ def cloud_voxel_size_m(cloud_extent_m, distance_m, horizontal_fov_rad, resolutio
 
 def projected_pixels(size_m, distance_m, horizontal_fov_rad, resolution_x_px):
     """Pixels spanned by a length ``size_m`` seen face-on at ``distance_m`` (the inverse footprint)."""
-    return float(size_m) * resolution_x_px / (2.0 * float(distance_m) * math.tan(_check_fov(horizontal_fov_rad) / 2.0))
+    size = _positive(size_m, "size_m")
+    distance = _positive(distance_m, "distance_m")
+    width = _positive(resolution_x_px, "resolution_x_px", integer=True)
+    # size/distance first: a subnormal distance gives inf (correct: it fills the view), not 0/0.
+    return (size / distance) * width / (2.0 * math.tan(_check_fov(horizontal_fov_rad) / 2.0))
 
 
 def visible_sky_directions(zenith_rows=COARSE_ZENITH_ROWS, azimuth_columns=COARSE_AZIMUTH_COLUMNS):
@@ -199,7 +203,11 @@ def negligible_species(atmosphere, sun_dir, *, tolerance, wavelengths=None, alti
             if effect == 0.0 or COARSE_EFFECT_SAFETY * effect < tol]
 
 
-def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, measured=None):
+MAX_DELTA_E = 1.0   # CIEDE2000 ≈ 1: a just-noticeable colour difference (Sharma et al. 2005)
+
+
+def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, max_delta_e=MAX_DELTA_E,
+                       measured=None):
     """The cheapest measured sky settings whose measured error is ≤ ``tolerance``.
 
     ``metric``: "relative_max" (relative luminance error, max over directions and the
@@ -209,7 +217,11 @@ def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, meas
     ``bench/tradeoffs.py --write-model``).  ``situation``: None (the worst of the measured
     situations) or one of them ("sunset", "midday", "twilight"; metrics "relative_max" and
     "delta_e_max" only): a scene whose sun is high can then use cheaper settings than the
-    twilight, whose Earth shadow needs the fine table.  Cost is the measured C bake time.  Returns
+    twilight, whose Earth shadow needs the fine table.  ``max_delta_e``: the settings must
+    also keep the display image's CIEDE2000 max within this (default 1, a just-noticeable
+    difference; None: no colour condition) — the luminance error alone is blind to colour:
+    4 wavelengths give a midday sky within 5 % in luminance but ΔE00 ≈ 14.  Cost is the
+    measured C bake time.  Returns
     {"wavelengths", "view_steps", "table", "table_zenith", "table_azimuth",
     "expected_error", "seconds"}; the choice is the minimum over a set that only grows with
     the tolerance, so a looser tolerance never costs more.
@@ -229,11 +241,18 @@ def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, meas
             raise ValueError(f"situation: no measured column '{key}' (situations are measured for "
                              f"relative_max and delta_e_max: sunset, midday, twilight)")
         metric = key
-    feasible = [row for row in rows if float(row[metric]) <= tol]
+    colour_key = "delta_e_max" if situation is None else f"delta_e_max_{situation}"
+    if max_delta_e is not None:
+        limit = float(max_delta_e)
+        if not math.isfinite(limit) or limit <= 0:
+            raise ValueError(f"max_delta_e: must be finite and > 0 (or None), got {max_delta_e!r}")
+    feasible = [row for row in rows if float(row[metric]) <= tol
+                and (max_delta_e is None or float(row[colour_key]) <= limit)]
     if not feasible:
         best = min(float(row[metric]) for row in rows)
-        raise ValueError(f"tolerance: no measured setting reaches {metric} <= {tol:g}; the best "
-                         f"measured is {best:g}")
+        raise ValueError(f"tolerance: no measured setting reaches {metric} <= {tol:g}"
+                         + ("" if max_delta_e is None else f" with {colour_key} <= {max_delta_e:g}")
+                         + f"; the best measured {metric} is {best:g}")
     # Ties in time go to the more accurate row, then the smaller settings (deterministic).
     row = min(feasible, key=lambda r: (float(r["seconds_c"]), float(r[metric]), int(r["wavelengths"]),
                                        int(r["view_steps"]), r["table"]))

@@ -251,6 +251,7 @@ def test_chosen_sky_quality_meets_the_tolerance_when_remeasured(references, tole
         image = sky.bake_equirect(model, sun, width, height, **settings_.bake_arguments()).image
         errors = quality_model.sky_errors(image[rows, cols], reference, quality_model.display_exposure(reference))
         measured_errors[name] = errors["relative_max"]
+        assert errors["delta_e_max"] <= scene_needs.MAX_DELTA_E, (name, choice, errors)
     assert max(measured_errors.values()) <= tolerance, (choice, measured_errors)
     # The per-situation choice, re-measured in its own situation.
     for name, sun, rows, cols, reference in situations:
@@ -259,18 +260,22 @@ def test_chosen_sky_quality_meets_the_tolerance_when_remeasured(references, tole
         image = sky.bake_equirect(model, sun, width, height, **own_settings.bake_arguments()).image
         errors = quality_model.sky_errors(image[rows, cols], reference, quality_model.display_exposure(reference))
         assert errors["relative_max"] <= tolerance, (name, own, errors)
+        assert errors["delta_e_max"] <= scene_needs.MAX_DELTA_E, (name, own, errors)
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(min_value=1e-4, max_value=10.0), st.floats(min_value=1e-4, max_value=10.0),
-       st.sampled_from(["relative_max", "relative_mean", "delta_e_max", "delta_e_mean"]))
-def test_a_looser_tolerance_never_costs_more(measured, a, b, metric):
+       st.sampled_from(["relative_max", "relative_mean", "delta_e_max", "delta_e_mean"]),
+       st.sampled_from([None, 0.5, 1.0, 3.0]))
+def test_a_looser_tolerance_never_costs_more(measured, a, b, metric, max_delta_e):
     tight, loose = sorted((a, b))
     try:
-        tight_choice = scene_needs.choose_sky_quality(tight, metric=metric, measured=measured)
+        tight_choice = scene_needs.choose_sky_quality(tight, metric=metric, max_delta_e=max_delta_e,
+                                                      measured=measured)
     except ValueError:
         return  # unreachable tolerance: nothing to compare
-    loose_choice = scene_needs.choose_sky_quality(loose, metric=metric, measured=measured)
+    loose_choice = scene_needs.choose_sky_quality(loose, metric=metric, max_delta_e=max_delta_e,
+                                                  measured=measured)
     assert loose_choice["seconds"] <= tight_choice["seconds"]
     assert tight_choice["expected_error"] <= tight and loose_choice["expected_error"] <= loose
 
@@ -294,8 +299,22 @@ def test_choice_is_the_cheapest_within_tolerance(measured):
             choice = scene_needs.choose_sky_quality(tolerance, measured=measured)
         except ValueError:
             continue
-        within = [row for row in measured if row["relative_max"] <= tolerance]
+        within = [row for row in measured if row["relative_max"] <= tolerance and row["delta_e_max"] <= 1.0]
         assert choice["seconds"] == min(row["seconds_c"] for row in within)
+        # Without the colour condition the luminance alone may pick fewer wavelengths, never more time.
+        blind = scene_needs.choose_sky_quality(tolerance, max_delta_e=None, measured=measured)
+        assert blind["seconds"] <= choice["seconds"]
+
+
+def test_the_colour_condition_rejects_few_wavelengths(measured):
+    # 4 wavelengths can match the midday luminance within 5 % but not its colour.
+    blind = scene_needs.choose_sky_quality(0.05, situation="midday", max_delta_e=None, measured=measured)
+    seeing = scene_needs.choose_sky_quality(0.05, situation="midday", measured=measured)
+    row = next(r for r in measured if (r["wavelengths"], r["view_steps"], r["table"]) ==
+               (seeing["wavelengths"], seeing["view_steps"], seeing["table"]))
+    assert row["delta_e_max_midday"] <= 1.0
+    assert seeing["wavelengths"] >= blind["wavelengths"]
+    assert seeing["wavelengths"] >= 8, seeing
 
 
 def test_unreachable_tolerance_is_refused_naming_it(measured):
