@@ -640,11 +640,12 @@ def findings(context):
                 parts.append(f"{name or 'all three'}: {text}")
             lines.append(f"* **Sky, cheapest within {100 * tolerance:g} % max relative error and ΔE00 ≤ "
                          f"{scene_needs.MAX_DELTA_E:g}** (choose_sky_quality) — " + "; ".join(parts) + ".")
-        blind = cheapest("relative_max_midday", 0.05)
-        if blind:
-            lines.append(f"* Luminance alone is blind to colour: the cheapest midday setting within 5 % in "
-                         f"luminance is {describe(blind)}, with ΔE00 max {blind['delta_e_max_midday']:.2g}; "
-                         "hence the ΔE00 condition.")
+        within = [r for r in rows if r["relative_max_midday"] <= 0.05]
+        if within:
+            fewest = min(within, key=lambda r: (r["wavelengths"], r["delta_e_max_midday"]))
+            lines.append(f"* Luminance alone is blind to colour: at midday {describe(fewest)} is within 5 % "
+                         f"in luminance ({100 * fewest['relative_max_midday']:.2g} %) with ΔE00 max "
+                         f"{fewest['delta_e_max_midday']:.2g}; hence the ΔE00 condition.")
         lines.append("* The twilight sky is what needs resolution: its error is in the Earth's shadow near the "
                      "antisolar horizon, a sharp feature in both view zenith and relative azimuth that the 2D "
                      "table interpolates; more view steps or wavelengths do not reduce it, the fine table "

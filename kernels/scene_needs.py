@@ -220,7 +220,7 @@ def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, max_
     twilight, whose Earth shadow needs the fine table.  ``max_delta_e``: the settings must
     also keep the display image's CIEDE2000 max within this (default 1, a just-noticeable
     difference; None: no colour condition) — the luminance error alone is blind to colour:
-    4 wavelengths give a midday sky within 5 % in luminance but ΔE00 ≈ 14.  Cost is the
+    4 wavelengths give a midday sky within 5 % in luminance but ΔE00 ≈ 8.  Cost is the
     measured C bake time.  Returns
     {"wavelengths", "view_steps", "table", "table_zenith", "table_azimuth",
     "expected_error", "seconds"}; the choice is the minimum over a set that only grows with
