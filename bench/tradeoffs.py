@@ -108,6 +108,7 @@ def _save_figure(figure, name):
     if not WRITE_IMAGES["enabled"]:
         plt.close(figure)
         return name
+    figure.tight_layout()
     os.makedirs(IMAGE_DIR, exist_ok=True)
     path = os.path.join(IMAGE_DIR, name)
     handle, temporary = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=IMAGE_DIR)
@@ -551,7 +552,7 @@ def cloud_section(args, context):
         "every voxel, so its only resolution knob is the octave count (each octave halves the lattice "
         "spacing).  Changing it changes the cloud's shape (a look decision, not a discretisation); the "
         "table shows what it costs and how far the shape moves.  A coarse precomputed warp grid was not "
-        "added: the time column shows how little the warp costs.")
+        "added: the time column shows how little the warp costs.  At 96 voxels across a C bake takes ~0.06 s, of which culling, the VDB copy and the write are a fixed part, so the differences between octave counts are within the timing noise of the shared machine; the NumPy column (evaluation dominated) shows the cost of the octaves themselves.")
     return section
 
 
@@ -701,9 +702,18 @@ SECTIONS = [sky_section, cloud_section, scene_needs_section]
 
 
 def extra_sections(args):
-    """The Cycles section, when bench/tradeoffs_cycles.py provides ``cycles_section``."""
-    if args.no_cycles or not os.path.isfile(os.path.join(BENCH_DIR, "tradeoffs_cycles.py")):
+    """The Cycles section, when bench/tradeoffs_cycles.py provides ``cycles_section``.
+
+    A tradeoffs_cycles.py without it is a standalone script (its own report); it is not
+    imported here (importing would load bpy for nothing)."""
+    path = os.path.join(BENCH_DIR, "tradeoffs_cycles.py")
+    if args.no_cycles or not os.path.isfile(path):
         return []
+    with open(path, encoding="utf-8") as handle:
+        if "def cycles_section(" not in handle.read():
+            print("bench/tradeoffs_cycles.py has no cycles_section(args, context): it runs on its own "
+                  "(.venv/bin/python bench/tradeoffs_cycles.py), not as a section of this report")
+            return []
     if BENCH_DIR not in sys.path:
         sys.path.insert(0, BENCH_DIR)
     module = importlib.import_module("tradeoffs_cycles")
@@ -775,6 +785,9 @@ two bakes per situation, but neighbouring rows can still swap by ~20 %.  Adding 
 `bench/tradeoffs_cycles.py` defining `cycles_section(args, context) -> Section` (this file's
 `Section`/`Table`) is picked up automatically; `context` holds the atmosphere, the situations and
 the sky and cloud results.
+
+The Cycles side (render settings against a converged render of the default scene) is measured by
+`bench/tradeoffs_cycles.py`; when it runs standalone its report is docs/TRADEOFFS_CYCLES.md.
 
 How the kernels use these numbers: `kernels.scene_needs.choose_sky_quality(tolerance)` picks the
 cheapest row of the error model (written by `--write-model` to
