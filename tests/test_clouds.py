@@ -413,8 +413,11 @@ def test_the_four_presets_exist_and_place_consistently():
 
 
 def test_rotated_placement_rotates_the_density():
+    # Every lattice noise off (they live in world coordinates); the height profile stays:
+    # it depends on z only, which a rotation about z keeps.
     unit = load_cloud_preset("cumulus-humilis").with_noise(erosion=0.0, density_modulation=0.0,
-                                                           warp_amplitude_m=0.0)
+                                                           warp_amplitude_m=0.0, billow_depth_m=0.0)
+    assert unit.profile.enabled
     a = unit.placed(size_m=100.0)
     b = unit.placed(size_m=100.0, rotation_z_rad=math.pi / 2)
     points = np.random.default_rng(8).uniform(-60, 60, size=(5000, 3))

@@ -3,7 +3,8 @@
 Public API (the add-on codes against these names):
 
 * :class:`MetaElement` — one Blender-style meta element in world space (metres);
-* :class:`CloudDescription`, :class:`NoiseSettings`, :class:`CloudMedium` — a cloud;
+* :class:`CloudDescription`, :class:`NoiseSettings`, :class:`CloudMedium`,
+  :class:`HeightProfile` (flat condensation base, height-dependent erosion) — a cloud;
 * :func:`load_cloud_preset`, :func:`list_cloud_presets` — presets in a unit footprint,
   placed with ``CloudDescription.placed(center_m, size_m, rotation_z_rad)``;
 * :func:`bake_cloud` → :class:`BakeResult` — writes (or reuses) ``<content_hash>.vdb``;
@@ -19,10 +20,11 @@ from .bricks import BakeTooLarge
 from .description import CloudDescription, CloudMedium, NoiseSettings
 from .elements import KINDS, MetaElement
 from .field import sigma_t_per_m
+from .profile import HeightProfile
 from .presets import list_cloud_presets, load_cloud_preset, load_description_file
 
 __all__ = [
     "BakeResult", "BakeTooLarge", "CloudDescription", "CloudMedium", "DEFAULT_MEMORY_LIMIT_BYTES",
-    "KINDS", "MetaElement", "NoiseSettings", "bake_cloud", "list_cloud_presets",
+    "HeightProfile", "KINDS", "MetaElement", "NoiseSettings", "bake_cloud", "list_cloud_presets",
     "load_cloud_preset", "load_description_file", "sigma_t_per_m",
 ]

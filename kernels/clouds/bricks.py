@@ -8,7 +8,8 @@ exactly one OpenVDB leaf, so ``copyFromArray`` at ijk = 8·(a, b, c) fills one l
 A brick is evaluated only when some positive element's influence region, grown by the
 warp margin and by the brick's half diagonal, reaches the brick's centre, and when an
 upper bound of the summed positive field over that grown region exceeds the threshold
-(below it σt is exactly 0); the cost of a bake therefore follows the cloud's occupied
+(below it σt is exactly 0), and when its top voxel is not below the height profile's
+condensation level (below it σt is exactly 0 too); the cost of a bake therefore follows the cloud's occupied
 volume, not its bounding box, and no dense array of the domain is ever allocated.  The memory a bake needs is estimated from the
 elements' bounding boxes before any brick is enumerated.
 """
@@ -170,6 +171,12 @@ def plan_bricks(description, voxel_size_m: float, margin_m: float, memory_limit_
     # whose bound does not exceed the threshold holds no density: most of a lone ball's
     # influence sphere (beyond 0.575 R) is skipped this way.
     keep = np.any(reach[[not e.negative for e in elements]], axis=0) & (field_bound > description.threshold)
+    profile = description.profile
+    if profile.enabled:
+        # Below the condensation level σt is exactly 0 (profile.base_ramp, evaluated at
+        # the true altitude of the voxel centre): skip bricks whose top voxel is below it.
+        top_voxel_z_m = (candidates[:, 2] * BRICK + (BRICK - 1)).astype(np.float64) * voxel_size_m
+        keep &= top_voxel_z_m >= profile.base_altitude_m
     candidates, reach = candidates[keep], reach[:, keep]
     counts = reach.sum(axis=0)
     offsets = np.zeros(candidates.shape[0] + 1, dtype=np.int64)

@@ -14,8 +14,9 @@ import os
 
 from .. import KERNEL_VERSION
 
-CLOUD_FORMAT_VERSION = 1
-"""Bump when the density function or the file layout changes (invalidates caches)."""
+CLOUD_FORMAT_VERSION = 2
+"""Bump when the density function or the file layout changes (invalidates caches).
+2: billow erosion and the height profile (flat base) entered the density."""
 
 
 def hash_document(description, voxel_size_m: float, seed: int) -> dict:

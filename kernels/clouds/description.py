@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Tuple
 
 from .elements import MetaElement
+from .profile import HeightProfile
 
 
 def _number(value, field_name, *, minimum=None, maximum=None, strict_minimum=False, integer=False):
@@ -53,6 +54,9 @@ class NoiseSettings:
     ``worley_wavelength_m``; ``billow_mix`` ∈ [0, 1] blends them (0 = fBm only).
     ``erosion`` ∈ [0, 2]: how much the detail eats the field near the edge (in units of
     the threshold); ``density_modulation`` ∈ [0, 1]: how much it modulates σt inside.
+    ``billow_depth_m`` ≥ 0: depth (metres) of the creases that the inverted-Worley
+    billows alone cut between the cauliflower turrets of a cumulus top: the surface
+    moves inward by about billow_depth_m·(1 − B) (:mod:`.field`, step 4).
     """
 
     warp_amplitude_m: float = 0.0
@@ -67,6 +71,7 @@ class NoiseSettings:
     billow_mix: float = 0.5
     erosion: float = 0.0
     density_modulation: float = 0.0
+    billow_depth_m: float = 0.0
 
     def __post_init__(self):
         check = {
@@ -82,11 +87,14 @@ class NoiseSettings:
             "billow_mix": dict(minimum=0.0, maximum=1.0),
             "erosion": dict(minimum=0.0, maximum=2.0),
             "density_modulation": dict(minimum=0.0, maximum=1.0),
+            "billow_depth_m": dict(minimum=0.0, maximum=1.0e9),
         }
         for name, rules in check.items():
             object.__setattr__(self, name, _number(getattr(self, name), name, **rules))
         if self.billow_mix > 0.0 and self.worley_octaves == 0 and self.uses_detail:
             raise ValueError("worley_octaves must be ≥ 1 when billow_mix > 0")
+        if self.billow_depth_m > 0.0 and self.worley_octaves == 0:
+            raise ValueError("worley_octaves must be ≥ 1 when billow_depth_m > 0")
 
     @classmethod
     def none(cls) -> "NoiseSettings":
@@ -95,7 +103,8 @@ class NoiseSettings:
 
     @property
     def uses_detail(self) -> bool:
-        return self.erosion > 0.0 or self.density_modulation > 0.0
+        return self.erosion > 0.0 or self.density_modulation > 0.0 or self.billow_depth_m > 0.0
+
 
     def scaled(self, factor: float) -> "NoiseSettings":
         """Every length multiplied by ``factor`` (placement of a unit-footprint preset)."""
@@ -105,6 +114,7 @@ class NoiseSettings:
             warp_wavelength_m=self.warp_wavelength_m * factor,
             detail_wavelength_m=self.detail_wavelength_m * factor,
             worley_wavelength_m=self.worley_wavelength_m * factor,
+            billow_depth_m=self.billow_depth_m * factor,
         )
 
     def to_dict(self) -> dict:
@@ -145,7 +155,8 @@ class CloudDescription:
     """A cloud: meta elements (world space, metres), noise, medium and the field's
     iso-level ``threshold`` (Blender's ``MetaBall.threshold``, default 0.6) and
     ``edge_softness`` (field units; the e-folding of the density rise inside the
-    surface, :mod:`.field`).  ``name`` is informational (kept in the metadata)."""
+    surface, :mod:`.field`).  ``profile`` is the flat base and height-dependent erosion
+    (:mod:`.profile`; off by default).  ``name`` is informational (kept in the metadata)."""
 
     elements: Tuple[MetaElement, ...]
     noise: NoiseSettings = NoiseSettings()
@@ -153,6 +164,7 @@ class CloudDescription:
     threshold: float = 0.6
     edge_softness: float = 0.3
     name: str = "custom"
+    profile: HeightProfile = HeightProfile()
 
     def __post_init__(self):
         elements = tuple(self.elements) if self.elements is not None else ()
@@ -173,6 +185,8 @@ class CloudDescription:
         object.__setattr__(self, "edge_softness", _number(
             self.edge_softness, "edge_softness", minimum=1e-6, maximum=100.0))
         object.__setattr__(self, "name", str(self.name))
+        if not isinstance(self.profile, HeightProfile):
+            raise ValueError(f"profile must be a HeightProfile, got {type(self.profile).__name__}")
 
     def placed(self, center_m=(0.0, 0.0, 0.0), size_m: float = 800.0,
                rotation_z_rad: float = 0.0) -> "CloudDescription":
@@ -185,7 +199,8 @@ class CloudDescription:
         from .elements import _finite_vector
         center = _finite_vector(center_m, 3, "center_m")
         elements = tuple(e.transformed(scale, angle, center) for e in self.elements)
-        return replace(self, elements=elements, noise=self.noise.scaled(scale))
+        return replace(self, elements=elements, noise=self.noise.scaled(scale),
+                       profile=self.profile.placed(scale, center[2]))
 
     def with_medium(self, **changes) -> "CloudDescription":
         return replace(self, medium=replace(self.medium, **changes))
@@ -202,4 +217,5 @@ class CloudDescription:
             "medium": self.medium.to_dict(),
             "noise": self.noise.to_dict(),
             "elements": [e.to_dict() for e in self.elements],
+            "profile": self.profile.to_dict(),
         }

@@ -199,6 +199,24 @@ class MetaElement:
         value = self.stiffness * base * base * base
         return -value if self.negative else value
 
+    def field_gradient(self, points_m: np.ndarray) -> np.ndarray:
+        """∇f_i (m⁻¹, world frame) at world points (..., 3), the derivative of the module
+        docstring's field: f = s·u³ with u = 1 − |D|²/R², so ∇_q f = −3·s·u²·∇_q|D|²/R²
+        with ∇_q|D|² = 2q (BALL), 2·D/size (ELLIPSOID, D = q/size) and 2·D for
+        CAPSULE/PLANE/CUBE (the clamped part of q has zero derivative where it moves);
+        ∇_p = Rot·∇_q since q = Rotᵀ(p − centre).  0 outside the influence."""
+        local = self.to_local(points_m)
+        offset = self.offset_vector(local)
+        ratio = np.linalg.norm(offset, axis=-1) / self.radius_m
+        base = np.maximum(0.0, 1.0 - ratio * ratio)
+        if self.kind == "ELLIPSOID":
+            offset = offset / np.array(self.size_m)
+        # 2·D·(−3·s·u²/R²), in the element's frame, then rotated to the world.
+        factor = -6.0 * self.stiffness * base * base / (self.radius_m * self.radius_m)
+        local_gradient = offset * factor[..., None]
+        gradient = local_gradient @ self._matrix.T
+        return -gradient if self.negative else gradient
+
     def reaches(self, points_m: np.ndarray, slack_m) -> np.ndarray:
         """Conservative test: True where the influence region, grown by ``slack_m`` (metres),
         contains the point.  Used to cull 8³ bricks (slack = brick half diagonal + warp)."""

@@ -23,6 +23,8 @@ PARAMETER_NAMES = (
     "warp_amplitude_m", "warp_wavelength_m", "warp_octaves", "lacunarity", "gain",
     "detail_wavelength_m", "octaves", "worley_wavelength_m", "worley_octaves", "billow_mix",
     "erosion", "density_modulation", "fbm_contrast", "uses_detail",
+    "billow_depth_m", "profile_enabled", "base_altitude_m", "base_ramp_m", "top_enabled",
+    "top_altitude_m", "base_erosion_fraction",
 )
 """Order of the float64 parameter vector read by ``clouds.c`` (index = position)."""
 
@@ -42,6 +44,7 @@ def thread_count() -> int:
 
 def pack_parameters(description: CloudDescription, voxel_size_m: float) -> np.ndarray:
     s = description.noise
+    p = description.profile
     values = {
         "voxel_size_m": voxel_size_m,
         "threshold": description.threshold,
@@ -56,12 +59,19 @@ def pack_parameters(description: CloudDescription, voxel_size_m: float) -> np.nd
         "detail_wavelength_m": s.detail_wavelength_m,
         "octaves": s.octaves,
         "worley_wavelength_m": s.worley_wavelength_m,
-        "worley_octaves": s.worley_octaves if s.billow_mix > 0.0 else 0,
+        "worley_octaves": s.worley_octaves if (s.billow_mix > 0.0 or s.billow_depth_m > 0.0) else 0,
         "billow_mix": s.billow_mix,
         "erosion": s.erosion,
         "density_modulation": s.density_modulation,
         "fbm_contrast": field.FBM_CONTRAST,
         "uses_detail": 1.0 if s.uses_detail else 0.0,
+        "billow_depth_m": s.billow_depth_m,
+        "profile_enabled": 1.0 if p.enabled else 0.0,
+        "base_altitude_m": p.base_altitude_m if p.enabled else 0.0,
+        "base_ramp_m": p.base_ramp_m,
+        "top_enabled": 1.0 if p.top_altitude_m is not None else 0.0,
+        "top_altitude_m": p.top_altitude_m if p.top_altitude_m is not None else 0.0,
+        "base_erosion_fraction": p.base_erosion_fraction,
     }
     return np.array([float(values[name]) for name in PARAMETER_NAMES], dtype=np.float64)
 
@@ -84,21 +94,17 @@ def evaluate_chunk_numpy(description, layout: BrickLayout, start: int, stop: int
     field_value = np.zeros(points.shape[:-1])
     ids = layout.element_ids[layout.offsets[start]:layout.offsets[stop]]
     owner = np.repeat(np.arange(stop - start), np.diff(layout.offsets[start:stop + 1]))
+    billow_carve = description.noise.billow_depth_m > 0.0
+    gradient = np.zeros(points.shape) if billow_carve else None
     for element_id in np.unique(ids):
         which = owner[ids == element_id]
         element = description.elements[int(element_id)]
         field_value[which] = field_value[which] + element.field(warped[which])
-    s = description.noise
-    if s.uses_detail:
-        detail = np.ones(field_value.shape)
-        live = field_value > description.threshold
-        if np.any(live):
-            detail[live] = field.detail_noise(description, warped[live], seed)
-    else:
-        detail = np.ones(field_value.shape)
-    sigma = field.density_from_field(field_value, detail, description)
-    sigma[sigma < field.prune_tolerance_per_m(description)] = 0.0
-    return sigma.astype(np.float32)
+        if billow_carve:
+            gradient[which] = gradient[which] + element.field_gradient(warped[which])
+    gradient_norm = np.linalg.norm(gradient, axis=-1) if billow_carve else None
+    return field.shaped_sigma_t(description, field_value, warped, points[..., 2], seed,
+                                gradient_norm).astype(np.float32)
 
 
 def _c_module():

@@ -17,6 +17,10 @@ the same arithmetic; tests assert they agree).
 * Worley cellular noise (S. Worley, "A Cellular Texture Basis Function", SIGGRAPH 1996):
   one feature point per unit cell, jittered uniformly; F1 = distance to the nearest
   feature point among the 27 surrounding cells.  F1 ∈ [0, √3] and is 1-Lipschitz.
+* Worley domes: sqrt(max(0, 1 − F1²)), the height of a unit sphere about the nearest
+  feature point; their iso-surfaces are unions of spheres, rounded caps meeting in sharp
+  creases (the "billowy", cauliflower look of inverted Worley noise that Schneider & Vos
+  2015 carve cumulus with), where 1 − F1 gives cones.
 * fBm (Musgrave, in Ebert et al., ch. 16): Σₖ gainᵏ · n(lacunarityᵏ · p), one hash
   stream per octave so octaves are statistically independent.
 """
@@ -178,3 +182,24 @@ def fbm_billows(points: np.ndarray, seed: int, octaves: int, lacunarity: float, 
         frequency *= lacunarity
         amplitude *= gain
     return total / weight_sum if weight_sum > 0 else total
+
+
+def billows_and_domes(points: np.ndarray, seed: int, octaves: int, lacunarity: float, gain: float,
+                      base_stream: int = 200):
+    """(billows, domes), both in [0, 1]: the amplitude-weighted means over octaves of
+    max(0, 1 − F1) (:func:`fbm_billows`) and of sqrt(max(0, 1 − F1²)) (module docstring),
+    from the same F1 of each octave."""
+    points = np.asarray(points, dtype=np.float64)
+    billows = np.zeros(points.shape[:-1])
+    domes = np.zeros(points.shape[:-1])
+    frequency, amplitude, weight_sum = 1.0, 1.0, 0.0
+    for key in octave_streams(seed, base_stream, octaves):
+        f1 = worley_f1(points * frequency, key)
+        billows += amplitude * np.maximum(0.0, 1.0 - f1)
+        domes += amplitude * np.sqrt(np.maximum(0.0, 1.0 - f1 * f1))
+        weight_sum += amplitude
+        frequency *= lacunarity
+        amplitude *= gain
+    if weight_sum > 0:
+        return billows / weight_sum, domes / weight_sum
+    return billows, domes

@@ -22,6 +22,12 @@ File format (TOML; every key optional except ``elements``)::
     octaves = 6
     ...
 
+    [profile]                      # HeightProfile (kernels.clouds.profile); altitudes
+    base_altitude = 0.0            # and the ramp in ``length_unit`` (footprint: relative
+    base_ramp = 0.04               # to the origin, which is the cloud-base centre)
+    top_altitude = 0.5
+    base_erosion_fraction = 0.3
+
     [[elements]]
     kind = "BALL"                  # BALL, ELLIPSOID, CAPSULE, PLANE, CUBE
     center = [0.0, 0.0, 0.2]       # length_unit
@@ -42,13 +48,16 @@ import tomllib
 
 from .description import CloudDescription, CloudMedium, NoiseSettings
 from .elements import MetaElement
+from .profile import HeightProfile
 
 PRESET_DIR = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)),
                                            "..", "..", "presets", "clouds"))
-NOISE_LENGTH_KEYS = ("warp_amplitude", "warp_wavelength", "detail_wavelength", "worley_wavelength")
+NOISE_LENGTH_KEYS = ("warp_amplitude", "warp_wavelength", "detail_wavelength", "worley_wavelength",
+                     "billow_depth")
 ELEMENT_KEYS = {"kind", "center", "radius", "size", "rotation_wxyz", "stiffness", "negative"}
+PROFILE_LENGTH_KEYS = ("base_altitude", "base_ramp", "top_altitude")
 TOP_KEYS = {"name", "title", "summary", "length_unit", "threshold", "edge_softness",
-            "medium", "noise", "elements"}
+            "medium", "noise", "profile", "elements"}
 
 
 def _reject_unknown(table: dict, allowed, where: str):
@@ -76,6 +85,16 @@ def description_from_mapping(data: dict, where: str = "cloud description") -> tu
     raw_medium = dict(data.get("medium", {}))
     _reject_unknown(raw_medium, CloudMedium.__dataclass_fields__, f"{where} [medium]")
     medium = CloudMedium(**raw_medium)
+    raw_profile = data.get("profile", {})
+    if not isinstance(raw_profile, dict):
+        raise ValueError(f"{where}: profile must be a table")
+    _reject_unknown(raw_profile, set(PROFILE_LENGTH_KEYS) | {"base_erosion_fraction"},
+                    f"{where} [profile]")
+    try:
+        profile = HeightProfile(**{(k + "_m" if k in PROFILE_LENGTH_KEYS else k): v
+                                   for k, v in raw_profile.items()})
+    except ValueError as exc:
+        raise ValueError(f"{where} [profile]: {exc}") from None
     raw_elements = data.get("elements")
     if not raw_elements:
         raise ValueError(f"{where}: elements must list at least one [[elements]] table")
@@ -98,7 +117,7 @@ def description_from_mapping(data: dict, where: str = "cloud description") -> tu
     description = CloudDescription(
         elements=tuple(elements), noise=noise, medium=medium,
         threshold=data.get("threshold", 0.6), edge_softness=data.get("edge_softness", 0.3),
-        name=data.get("name", "custom"))
+        name=data.get("name", "custom"), profile=profile)
     return description, unit
 
 

@@ -8,7 +8,12 @@
  *   value and gradient noise: Perlin 2002 ("Improving Noise") fade and gradient set
  *   Worley F1: Worley 1996, one jittered feature point per cell, 27-cell search
  *   field:     Blender mball_tessellate.cc densfunc, s * max(0, 1 - |D|^2/R^2)^3
- *   density:   sigma_max * (1 - exp(-max(0, F_e - T)/w)) * (1 - m (1 - N))
+ *   erosion:   F_e = F - eta(z) (e T (1 - N) + d_b |grad F| (1 - B))
+ *              (B: Worley billows, d_b: billow depth, grad F: MetaElement.field_gradient)
+ *   density:   sigma_max * (1 - exp(-max(0, F_e - T)/w)) * (1 - m (1 - N)) * ramp(z)
+ *   profile:   ramp(z) = clip((z - z_base)/ramp, 0, 1)^(2/3), eta(z) = f + (1 - f) h(z)
+ *              (kernels/clouds/profile.py: adiabatic cloud base, Brenguier et al. 2000;
+ *              height-dependent erosion after Schneider & Vos 2015), z the unwarped altitude
  *
  * evaluate_bricks(bricks, offsets, element_ids, elements, parameters, keys, out)
  *   bricks      int64 (N, 3)   brick coordinates; voxel ijk = 8*brick + (i, j, k)
@@ -31,7 +36,7 @@
 
 #define BRICK 8
 #define ELEMENT_COLUMNS 20
-#define N_PARAMETERS 19
+#define N_PARAMETERS 26
 
 enum { KIND_BALL = 0, KIND_ELLIPSOID = 1, KIND_CAPSULE = 2, KIND_PLANE = 3, KIND_CUBE = 4 };
 
@@ -40,7 +45,9 @@ enum {
     P_VOXEL = 0, P_THRESHOLD, P_SOFTNESS, P_SIGMA_MAX, P_TOLERANCE,
     P_WARP_AMPLITUDE, P_WARP_WAVELENGTH, P_WARP_OCTAVES, P_LACUNARITY, P_GAIN,
     P_DETAIL_WAVELENGTH, P_OCTAVES, P_WORLEY_WAVELENGTH, P_WORLEY_OCTAVES, P_BILLOW_MIX,
-    P_EROSION, P_MODULATION, P_FBM_CONTRAST, P_USES_DETAIL
+    P_EROSION, P_MODULATION, P_FBM_CONTRAST, P_USES_DETAIL,
+    P_BILLOW_DEPTH, P_PROFILE_ENABLED, P_BASE_ALTITUDE, P_BASE_RAMP, P_TOP_ENABLED,
+    P_TOP_ALTITUDE, P_BASE_EROSION_FRACTION
 };
 
 static const double INV_2_32 = 1.0 / 4294967296.0;
@@ -211,8 +218,10 @@ static double worley_f1(double x, double y, double z, uint32_t key, WorleyCache 
     return sqrt(best);
 }
 
-/* Signed field of one element at world point p (MetaElement.field). */
-static double element_field(const double *row, const double *p)
+/* Signed field of one element at world point p (MetaElement.field); when gradient is
+ * not NULL, adds the element's world-frame gradient to it (MetaElement.field_gradient:
+ * grad_q f = -6 s u^2 D' / R^2 with D' = q, D/size or D, then grad_p = Rot grad_q). */
+static double element_field(const double *row, const double *p, double *gradient)
 {
     const int kind = (int)row[0];
     const double *c = row + 4, *m = row + 7, *size = row + 16;
@@ -252,6 +261,19 @@ static double element_field(const double *row, const double *p)
         return 0.0;
     }
     const double value = row[2] * base * base * base;
+    if (gradient != NULL) {
+        const double factor = -6.0 * row[2] * base * base / (radius * radius);
+        double local[3];
+        for (int j = 0; j < 3; j++) {
+            const double d = kind == KIND_ELLIPSOID ? q[j] / size[j] : q[j];
+            local[j] = d * factor;
+        }
+        const double sign = row[1] < 0.0 ? -1.0 : 1.0;
+        for (int i = 0; i < 3; i++) {
+            gradient[i] += sign * (m[i * 3 + 0] * local[0] + m[i * 3 + 1] * local[1] +
+                                   m[i * 3 + 2] * local[2]);
+        }
+    }
     return row[1] < 0.0 ? -value : value;
 }
 
@@ -271,8 +293,10 @@ typedef struct {
     WorleyCache worley[MAX_OCTAVES];
 } NoiseCaches;
 
-/* Detail N in [0, 1] at a (warped) world point (field.detail_noise). */
-static double detail_noise(const NoiseContext *ctx, NoiseCaches *caches, const double *p)
+/* Detail N in [0, 1] at a (warped) world point, and the Worley domes D into *billows_out
+ * (1 when unused) (field.detail_terms, noise.billows_and_domes). */
+static double detail_noise(const NoiseContext *ctx, NoiseCaches *caches, const double *p,
+                           double *billows_out)
 {
     const double *prm = ctx->prm;
     const double lacunarity = prm[P_LACUNARITY], gain = prm[P_GAIN];
@@ -295,22 +319,28 @@ static double detail_noise(const NoiseContext *ctx, NoiseCaches *caches, const d
         smooth = 0.5;
     }
     const double mix = prm[P_BILLOW_MIX];
-    if (mix > 0.0) {
+    *billows_out = 1.0;
+    if (mix > 0.0 || prm[P_BILLOW_DEPTH] > 0.0) {
         const double x = p[0] / prm[P_WORLEY_WAVELENGTH];
         const double y = p[1] / prm[P_WORLEY_WAVELENGTH];
         const double z = p[2] / prm[P_WORLEY_WAVELENGTH];
-        double total = 0.0, frequency = 1.0, amplitude = 1.0, weight_sum = 0.0;
+        double total = 0.0, domes = 0.0, frequency = 1.0, amplitude = 1.0, weight_sum = 0.0;
         for (int k = 0; k < ctx->worley_octaves; k++) {
             const double f1 = worley_f1(x * frequency, y * frequency, z * frequency,
                                         ctx->worley_keys[k], &caches->worley[k]);
             const double billow = 1.0 - f1;
             total += amplitude * (billow > 0.0 ? billow : 0.0);
+            const double cap = 1.0 - f1 * f1;
+            domes += amplitude * sqrt(cap > 0.0 ? cap : 0.0);
             weight_sum += amplitude;
             frequency *= lacunarity;
             amplitude *= gain;
         }
         const double billows = weight_sum > 0.0 ? total / weight_sum : total;
-        return (1.0 - mix) * smooth + mix * billows;
+        *billows_out = weight_sum > 0.0 ? domes / weight_sum : domes;
+        if (mix > 0.0) {
+            return (1.0 - mix) * smooth + mix * billows;
+        }
     }
     return smooth;
 }
@@ -356,6 +386,12 @@ static int evaluate_range(npy_intp n_bricks, const int64_t *bricks, const int64_
     const double tolerance = prm[P_TOLERANCE], erosion = prm[P_EROSION];
     const double modulation = prm[P_MODULATION];
     const int uses_detail = prm[P_USES_DETAIL] != 0.0;
+    const double billow_depth = prm[P_BILLOW_DEPTH];
+    const int profile_enabled = prm[P_PROFILE_ENABLED] != 0.0;
+    const int top_enabled = prm[P_TOP_ENABLED] != 0.0;
+    const double base_altitude = prm[P_BASE_ALTITUDE], base_ramp = prm[P_BASE_RAMP];
+    const double top_altitude = prm[P_TOP_ALTITUDE];
+    const double base_fraction = prm[P_BASE_EROSION_FRACTION];
     NoiseCaches *caches = (NoiseCaches *)calloc(1, sizeof(NoiseCaches));
     if (caches == NULL) {
         return -1;
@@ -373,18 +409,52 @@ static int evaluate_range(npy_intp n_bricks, const int64_t *bricks, const int64_
                     double w[3];
                     warp_point(ctx, caches, p, w);
                     double f = 0.0;
+                    double gradient[3] = {0.0, 0.0, 0.0};
+                    double *gradient_out = billow_depth > 0.0 ? gradient : NULL;
                     for (int64_t e = first; e < last; e++) {
-                        f = f + element_field(elements + ELEMENT_COLUMNS * element_ids[e], w);
+                        f = f + element_field(elements + ELEMENT_COLUMNS * element_ids[e], w,
+                                              gradient_out);
                     }
-                    double detail = 1.0;
-                    if (uses_detail && f > threshold) {
-                        detail = detail_noise(ctx, caches, w);
+                    /* Height profile at the true altitude p[2] (profile.base_ramp and
+                     * profile.erosion_weight). */
+                    double ramp = 1.0, eta = 1.0;
+                    if (profile_enabled) {
+                        const double above = p[2] - base_altitude;
+                        if (base_ramp == 0.0) {
+                            ramp = above >= 0.0 ? 1.0 : 0.0;
+                        }
+                        else {
+                            double fraction = above / base_ramp;
+                            fraction = fraction < 0.0 ? 0.0 : (fraction > 1.0 ? 1.0 : fraction);
+                            ramp = cbrt(fraction * fraction);
+                        }
+                        if (top_enabled) {
+                            double h = above / (top_altitude - base_altitude);
+                            h = h < 0.0 ? 0.0 : (h > 1.0 ? 1.0 : h);
+                            eta = base_fraction + (1.0 - base_fraction) * h;
+                        }
                     }
-                    const double eroded = f - erosion * threshold * (1.0 - detail);
+                    double detail = 1.0, billows = 1.0;
+                    if (uses_detail && f > threshold && (!profile_enabled || p[2] >= base_altitude)) {
+                        detail = detail_noise(ctx, caches, w, &billows);
+                    }
+                    double carve = erosion * threshold * (1.0 - detail);
+                    if (billow_depth > 0.0) {
+                        const double norm = sqrt(gradient[0] * gradient[0] + gradient[1] * gradient[1] +
+                                                 gradient[2] * gradient[2]);
+                        carve = carve + billow_depth * norm * (1.0 - billows);
+                    }
+                    if (profile_enabled) {
+                        carve = carve * eta;
+                    }
+                    const double eroded = f - carve;
                     double inside = eroded - threshold;
                     inside = inside > 0.0 ? inside : 0.0;
                     double sigma = sigma_max * -expm1(-inside / softness);
                     sigma = sigma * (1.0 - modulation * (1.0 - detail));
+                    if (profile_enabled) {
+                        sigma = sigma * ramp;
+                    }
                     if (sigma < tolerance) {
                         sigma = 0.0;
                     }
