@@ -129,7 +129,7 @@ def _check_size(width, height, memory_limit_bytes, planes):
 
 def bake_equirect(model, sun_dir, width, height, *, altitude_m=0.0, wavelengths=None, view_steps=None,
                   working_space="Linear Rec.709", progress=None, backend="auto",
-                  table_zenith=table.DEFAULT_ZENITH_ROWS, table_azimuth=table.DEFAULT_AZIMUTH_COLUMNS,
+                  table_zenith=None, table_azimuth=None,
                   lut_size=optical_depth.DEFAULT_LUT_SIZE,
                   lut_steps=optical_depth.DEFAULT_LUT_STEPS,
                   memory_limit_bytes=DEFAULT_MEMORY_LIMIT_BYTES):
@@ -137,7 +137,10 @@ def bake_equirect(model, sun_dir, width, height, *, altitude_m=0.0, wavelengths=
 
     ``sun_dir``: unit vector toward the sun (+Z up; see :func:`kernels.sky.sun_direction`).
     ``wavelengths``: nm samples (default 32 over 360–830 nm); ``view_steps``: march steps
-    per view ray (default 32).  ``progress(fraction, message)`` is called between stages.
+    per view ray (default 32).  ``table_zenith`` (sky rows, ground rows) and
+    ``table_azimuth`` (columns) size the 2D table; by default they follow the sun
+    (:func:`kernels.sky.table.default_table_size`: finer once the Earth's shadow is in the
+    sky).  ``progress(fraction, message)`` is called between stages.
     """
     started = time.perf_counter()
     report = progress if progress is not None else (lambda fraction, message: None)
@@ -158,8 +161,10 @@ def bake_equirect(model, sun_dir, width, height, *, altitude_m=0.0, wavelengths=
         parameters = {"model": "preetham", "turbidity": model.turbidity, "width": width, "height": height,
                       "working_space": working_space}
     elif isinstance(model, Atmosphere):
+        default_zenith, default_azimuth = table.default_table_size(geometry.sun_angles_deg(sun)[0])
+        table_zenith = default_zenith if table_zenith is None else table_zenith
         sky_rows, ground_rows = (int(table_zenith[0]), int(table_zenith[1]))
-        azimuth_columns = int(table_azimuth)
+        azimuth_columns = int(default_azimuth if table_azimuth is None else table_azimuth)
         width, height = _check_size(width, height, memory_limit_bytes, 3)
         steps = single_scattering.DEFAULT_VIEW_STEPS if view_steps is None else int(view_steps)
         if steps < 1:

@@ -26,7 +26,22 @@ from . import geometry
 
 DEFAULT_ZENITH_ROWS = (96, 16)   # (sky rows, ground rows)
 DEFAULT_AZIMUTH_COLUMNS = 32
+# Once the sun is near or below the horizon the Earth's shadow crosses the low sky: the
+# radiance has a sharp edge that the default rows and columns blur.  Measured against the
+# converged reference (earth-clear, 1 200 pixels, max relative error, default → this grid):
+# sun 1°: 2.2 % → 1.1 %; 0°: 6.4 % → 2.5 %; −4°: 9.2 % → 1.9 %; −8°: 19 % → 4.8 %; from 3°
+# up both give the same 0.5–0.6 %, so the finer grid is used only below this elevation.
+LOW_SUN_ZENITH_ROWS = (192, 32)
+LOW_SUN_AZIMUTH_COLUMNS = 64
+LOW_SUN_ELEVATION_DEG = 2.0
 SKY_CROWDING = 2.0  # exponent p of the sky rows θ = θ_h·(1 − (1 − u)^p)
+
+
+def default_table_size(sun_elevation_deg):
+    """((sky rows, ground rows), azimuth columns) of the default table for this sun."""
+    if sun_elevation_deg < LOW_SUN_ELEVATION_DEG:
+        return LOW_SUN_ZENITH_ROWS, LOW_SUN_AZIMUTH_COLUMNS
+    return DEFAULT_ZENITH_ROWS, DEFAULT_AZIMUTH_COLUMNS
 
 
 def horizon_zenith(observer_radius_m, planet_radius_m):
