@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kernels.clouds import (BakeTooLarge, CloudDescription, CloudMedium, MetaElement, NoiseSettings,
-                            bake_cloud, sigma_t_per_m)
+from kernels.clouds import (BakeTooLarge, CloudDescription, CloudMedium, HeightProfile, MetaElement,
+                            NoiseSettings, bake_cloud, sigma_t_per_m)
 from kernels.clouds import bricks, evaluate, vdb_io
 
 NOISY = NoiseSettings(warp_amplitude_m=5.0, warp_wavelength_m=30.0, detail_wavelength_m=12.0,
@@ -186,11 +186,20 @@ def clouds_strategy(draw):
         lacunarity=draw(st.floats(1.0, 4.0)), gain=draw(st.floats(0.0, 1.0)),
         worley_wavelength_m=length(-2, 1), worley_octaves=draw(st.integers(1, 3)),
         billow_mix=draw(st.floats(0.0, 1.0)), erosion=draw(st.floats(0.0, 2.0)),
-        density_modulation=draw(st.floats(0.0, 1.0)))
+        density_modulation=draw(st.floats(0.0, 1.0)),
+        billow_depth_m=draw(st.sampled_from([0.0, 1.0])) * length(-3, 0.5))
     medium = CloudMedium(sigma_t_max_per_m=draw(st.sampled_from([0.0, 1e-12, 0.05, 1.0, 1e30])))
+    # Height profile: off, or a base anywhere across the central ball with a ramp from
+    # nothing to several radii and an optional top.
+    shape = HeightProfile()
+    if draw(st.booleans()):
+        base = scale * draw(st.floats(-1.5, 1.0))
+        top = base + scale * 10 ** draw(st.floats(-3.0, 1.0)) if draw(st.booleans()) else None
+        shape = HeightProfile(base_altitude_m=base, base_ramp_m=draw(st.sampled_from([0.0, 1.0])) * length(-3, 0.5),
+                              top_altitude_m=top, base_erosion_fraction=draw(st.floats(0.0, 1.0)))
     return CloudDescription(elements, noise=noise, medium=medium,
                             threshold=draw(st.floats(0.01, 5.0)),
-                            edge_softness=draw(st.floats(1e-6, 10.0)))
+                            edge_softness=draw(st.floats(1e-6, 10.0)), profile=shape)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
