@@ -142,6 +142,11 @@ def build_parser():
     render.add_argument("--sky-texture-width", type=_positive_int, metavar="PX",
                         help="override the sky texture width (height = width/2)")
 
+    render.add_argument("--sky-tolerance", type=_float, metavar="FRACTION",
+                        help="allowed relative sky error (0.01 = 1 %%): the cheapest measured sky settings "
+                             "within it, and atmosphere species whose effect is below it left out; "
+                             "0 = converged defaults")
+
     commands.add_parser("scenes", help="list the built-in scenes")
     return parser
 

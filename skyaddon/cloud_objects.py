@@ -118,6 +118,7 @@ def add_cloud(context_or_scene, preset=properties.DEFAULT_CLOUD_PRESET,
     size_m = float(size_m)
     if not (math.isfinite(size_m) and size_m > 0.0):
         raise ValueError(f"size_m: must be a positive number of metres, got {size_m!r}")
+    auto_voxels = voxel_size_m is None and settings.cloud_voxel_size_auto
     if voxel_size_m is None:
         voxel_size_m = settings.cloud_voxel_size_m
     voxel_size_m = float(voxel_size_m)
@@ -153,6 +154,7 @@ def add_cloud(context_or_scene, preset=properties.DEFAULT_CLOUD_PRESET,
     cloud.preset = preset
     cloud.seed = int(seed)
     cloud.voxel_size_m = voxel_size_m
+    cloud.voxel_size_auto = auto_voxels
     cloud.size_m = size_m
     view_layer = getattr(context_or_scene, "view_layer", None) or scene.view_layers[0]
     try:
@@ -250,10 +252,27 @@ def cloud_description(obj):
                                threshold=obj.data.threshold, name=obj.name)
 
 
-def description_hash(description, cloud):
+def effective_voxel_size_m(proxy, scene, description=None):
+    """The voxel edge (m) a bake of ``proxy`` uses: its explicit ``voxel_size_m``, or with
+    ``voxel_size_auto`` the size at which one voxel projects to about one pixel at the
+    cloud's nearest point (:func:`.scene_fit.auto_cloud_voxel_size_m`; the explicit size
+    when the scene has no perspective camera).  Rounded to 1 µm so that the cache key
+    does not follow float noise of the camera matrix."""
+    cloud = proxy.skyaddon_cloud
+    if not cloud.voxel_size_auto or scene is None:
+        return float(cloud.voxel_size_m)
+    from . import scene_fit
+    if description is None:
+        description = cloud_description(proxy)
+    auto = scene_fit.auto_cloud_voxel_size_m(scene, description.elements)
+    return float(cloud.voxel_size_m) if auto is None else round(float(auto), 6)
+
+
+def description_hash(description, cloud, voxel_size_m=None):
     """16 hex digits of sha256 over everything a bake of this proxy depends on, plus the
     material choice; the panel compares it with the hash stored at bake time."""
-    payload = {"description": description.to_dict(), "voxel_size_m": cloud.voxel_size_m,
+    payload = {"description": description.to_dict(),
+               "voxel_size_m": cloud.voxel_size_m if voxel_size_m is None else voxel_size_m,
                "seed": cloud.seed}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
@@ -392,7 +411,8 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
                 progress((_i + max(0.0, min(1.0, fraction))) / len(proxies),
                          f"{_name}: {message}")
 
-        result = clouds.bake_cloud(description, voxel_size_m=cloud.voxel_size_m,
+        voxel_size_m = effective_voxel_size_m(proxy, scene, description)
+        result = clouds.bake_cloud(description, voxel_size_m=voxel_size_m,
                                    seed=cloud.seed, cache_dir=folder,
                                    memory_limit_bytes=memory_limit, progress=cloud_progress)
         obj = _volume_object(proxy, scene)
@@ -417,7 +437,7 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
         _build_material(material, description.medium, settings.cloud_phase,
                         settings.emissive_preview, sun_rgb, sky_y)
         proxy.hide_render = True
-        cloud.baked_hash = description_hash(description, cloud)
+        cloud.baked_hash = description_hash(description, cloud, voxel_size_m)
         cloud.baked_path = result.path
         results.append({
             "cloud": proxy.name,
@@ -429,7 +449,8 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
             "active_voxel_count": int(result.active_voxel_count),
             "bounds_min_m": [float(v) for v in result.bounds_min_m],
             "bounds_max_m": [float(v) for v in result.bounds_max_m],
-            "voxel_size_m": float(cloud.voxel_size_m),
+            "voxel_size_m": float(voxel_size_m),
+            "voxel_size_auto": bool(cloud.voxel_size_auto),
             "file_bytes": int(result.file_bytes),
             "bake_seconds": float(result.seconds),
             "seconds": time.perf_counter() - t0,
@@ -474,15 +495,17 @@ def apply_cloud_render_settings(scene, *, volume_clipping, emissive):
     return count
 
 
-def cloud_status(proxy):
-    """'NOT_BAKED', 'MISSING_FILE', 'OUT_OF_DATE' or 'BAKED' for a proxy (panel)."""
+def cloud_status(proxy, scene=None):
+    """'NOT_BAKED', 'MISSING_FILE', 'OUT_OF_DATE' or 'BAKED' for a proxy (panel); an
+    automatic voxel size is worked out with ``scene``'s camera when given."""
     cloud = proxy.skyaddon_cloud
     if not cloud.baked_hash or cloud.volume_object is None:
         return "NOT_BAKED"
     if not os.path.isfile(cloud.baked_path):
         return "MISSING_FILE"
     try:
-        current = description_hash(cloud_description(proxy), cloud)
+        description = cloud_description(proxy)
+        current = description_hash(description, cloud, effective_voxel_size_m(proxy, scene, description))
     except (ValueError, TypeError, ImportError):
         return "OUT_OF_DATE"
     return "BAKED" if current == cloud.baked_hash else "OUT_OF_DATE"

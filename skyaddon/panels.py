@@ -41,6 +41,21 @@ def draw_sky(layout, context):
     col.prop(settings, "texture_size")
     if settings.texture_size == "EXPLICIT":
         col.prop(settings, "texture_width")
+    else:
+        try:
+            width, height = sky_world.texture_size(context.scene)
+            col.label(text=f"Texture {width}×{height} (camera and resolution)", icon="IMAGE_DATA")
+        except ValueError as exc:
+            col.label(text=str(exc), icon="ERROR")
+    col.prop(settings, "sky_tolerance")
+    if settings.sky_model == "PHYSICAL" and settings.sky_tolerance > 0.0:
+        try:
+            choice = sky_world.sky_quality_settings(settings.sky_tolerance)
+            col.label(text=f"{choice['wavelengths']} wavelengths, {choice['view_steps']} steps, "
+                           f"{choice['table']} table: measured error "
+                           f"{100 * choice['expected_error']:.2g} %", icon="INFO")
+        except ValueError as exc:
+            col.label(text=str(exc), icon="ERROR")
     row = layout.row()
     row.operator("skyaddon.bake_sky", icon="WORLD")
     _status(row, sky_world.sky_status(context.scene))
@@ -85,7 +100,9 @@ def draw_clouds(layout, context):
     col.prop(settings, "cloud_preset")
     col.prop(settings, "cloud_base_m")
     col.prop(settings, "cloud_size_m")
-    col.prop(settings, "cloud_voxel_size_m")
+    col.prop(settings, "cloud_voxel_size_auto")
+    if not settings.cloud_voxel_size_auto:
+        col.prop(settings, "cloud_voxel_size_m")
     col.prop(settings, "cloud_phase")
     layout.operator("skyaddon.add_cloud", icon="ADD")
     proxies = cloud_objects.cloud_proxies(scene)
@@ -95,11 +112,19 @@ def draw_clouds(layout, context):
         box = layout.box()
         row = box.row()
         row.label(text=proxy.name, icon="META_DATA")
-        _status(row, cloud_objects.cloud_status(proxy))
+        _status(row, cloud_objects.cloud_status(proxy, scene))
         cloud = proxy.skyaddon_cloud
         box.prop(cloud, "preset")
         box.prop(cloud, "seed")
-        box.prop(cloud, "voxel_size_m")
+        box.prop(cloud, "voxel_size_auto")
+        if cloud.voxel_size_auto:
+            try:
+                voxel = cloud_objects.effective_voxel_size_m(proxy, scene)
+                box.label(text=f"Voxel {voxel:.2f} m (about one pixel)", icon="INFO")
+            except ValueError as exc:
+                box.label(text=str(exc), icon="ERROR")
+        else:
+            box.prop(cloud, "voxel_size_m")
         box.prop(cloud, "density_scale")
     row = layout.row()
     row.enabled = bool(proxies)
@@ -112,6 +137,20 @@ def draw_render(layout, context):
     layout.use_property_decorate = False
     col = layout.column()
     col.prop(settings, "quality")
+    from . import quality as quality_presets
+    try:
+        preset = quality_presets.load_quality(settings.quality)
+    except quality_presets.QualityError as exc:
+        col.label(text=str(exc), icon="ERROR")
+    else:
+        # The level's measured cost and accuracy (presets/quality/*.toml, [expected]).
+        box = col.box()
+        box.label(text=f"{preset.resolution_x}×{preset.resolution_y}, {preset.samples} samples, "
+                       f"{preset.volume_bounces} volume bounces, "
+                       f"{'biased' if preset.volume_biased else 'null-scattering'} volumes",
+                  icon="SETTINGS")
+        box.label(text=f"Measured: about {preset.expected_render_time_s:.0f} s on 2 CPU cores, "
+                       f"RMS error {100 * preset.expected_rms_error:.1f} % of the mean", icon="TIME")
     col.prop(settings, "emissive_preview")
     layout.operator("skyaddon.setup_render", icon="RENDER_STILL")
     col = layout.column()

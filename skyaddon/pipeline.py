@@ -61,7 +61,8 @@ class RenderRequest:
     clouds: bool = True
     camera: str = "scene"                  # or "panorama"
     emissive_preview: bool = False
-    sky_texture_width: int = 0             # 0 = from the quality preset
+    sky_texture_width: int = 0             # 0 = auto: camera and resolution, capped by the preset
+    sky_tolerance: float = None            # relative sky error allowed; None = the scene's (0 = converged)
     save_blend: str = ""                   # also save the assembled scene here
     argv: tuple = ()
 
@@ -88,6 +89,7 @@ class RenderRequest:
             camera=args.camera,
             emissive_preview=args.emissive_preview,
             sky_texture_width=args.sky_texture_width or 0,
+            sky_tolerance=getattr(args, "sky_tolerance", None),
             save_blend=args.save_blend or "",
             argv=tuple(argv),
         )
@@ -193,6 +195,7 @@ def run(request, *, log=_stderr):
         "render": render_settings,
         "camera": camera_parameters(scene),
         "clouds": cloud_results,
+        "scene_needs": scene_needs_report(scene, frames[0]["sky"], cloud_results),
         "frames": frames,
         "timings_s": stages.timings,
     }
@@ -222,6 +225,14 @@ def validate(request):
         raise PipelineError(f"--voxel-size: must be > 0 metres, got {request.voxel_size_m:g}")
     if request.seed is not None and request.seed < 0:
         raise PipelineError(f"--seed: must be >= 0, got {request.seed}")
+    if request.sky_tolerance is not None:
+        if not (math.isfinite(request.sky_tolerance) and 0.0 <= request.sky_tolerance <= 1.0):
+            raise PipelineError(f"--sky-tolerance: must be within [0, 1] (0.01 = 1 %), got {request.sky_tolerance:g}")
+        from . import sky_world
+        try:
+            sky_world.sky_quality_settings(request.sky_tolerance)
+        except ValueError as exc:
+            raise PipelineError(f"--sky-tolerance: {_one_line(exc)}") from None
     for option, value in (("--sun-elevation", request.sun_elevation_deg),
                           *(("--frames", e) for e in request.sun_elevations_deg)):
         if value is not None and not -20.0 <= value <= 90.0:
@@ -334,6 +345,10 @@ def build(request, plan):
     if request.sun_azimuth_deg is not None:
         settings.sun_azimuth_deg = request.sun_azimuth_deg % 360.0
     settings.quality = plan["preset"].name
+    # The render resolution before the sky bake: an auto sky texture follows it.
+    _apply_resolution(scene, request, plan["preset"])
+    if request.sky_tolerance is not None:
+        settings.sky_tolerance = request.sky_tolerance
     if request.sky_texture_width:
         settings.texture_size = "EXPLICIT"
         settings.texture_width = request.sky_texture_width
@@ -343,10 +358,42 @@ def build(request, plan):
             continue
         if request.voxel_size_m is not None:
             cloud.voxel_size_m = request.voxel_size_m
+            cloud.voxel_size_auto = False      # an explicit size wins
         if request.seed is not None:
             cloud.seed = request.seed
     settings.emissive_preview = bool(request.emissive_preview)
     return scene, built
+
+
+def _apply_resolution(scene, request, preset):
+    """The render size: the preset's, with --width/--height as setup_render applies them."""
+    render_settings = scene.render
+    if not request.use_open_file:
+        render_settings.resolution_x = preset.resolution_x
+        render_settings.resolution_y = preset.resolution_y
+    if request.width or request.height:
+        aspect = render_settings.resolution_y / render_settings.resolution_x
+        render_settings.resolution_x = request.width or max(1, round(request.height / aspect))
+        render_settings.resolution_y = request.height or max(1, round(request.width * aspect))
+    render_settings.resolution_percentage = 100
+
+
+def scene_needs_report(scene, sky, clouds):
+    """What was modelled because the scene needs it (the JSON report's "scene_needs")."""
+    settings = scene.skyaddon
+    return {
+        "sky_texture": {"mode": settings.texture_size,
+                        "size": [sky["inputs"]["width"], sky["inputs"]["height"]]},
+        "sky_tolerance": float(settings.sky_tolerance),
+        "sky_settings": sky["inputs"].get("sky_settings"),
+        "neglected_species": list(sky.get("neglected_species", [])),
+        "clouds": [{"cloud": c["cloud"], "voxel_size_m": c["voxel_size_m"],
+                    "voxel_size_auto": c.get("voxel_size_auto", False),
+                    "reused_cache": c["reused_cache"]} for c in clouds],
+        "volume_objects": sum(1 for o in scene.objects if o.type == "VOLUME" and not o.hide_render),
+        "volume_bounces": int(scene.cycles.volume_bounces),
+        "sky_reused_cache": bool(sky.get("reused_cache")),
+    }
 
 
 def _disable_clouds(scene):

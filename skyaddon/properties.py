@@ -31,7 +31,8 @@ QUALITY_LEVELS = [
 ]
 
 TEXTURE_SIZES = [
-    ("AUTO", "Auto", "Sky texture width from the render quality preset"),
+    ("AUTO", "Auto", "Sky texture whose texels are no larger than one camera pixel "
+     "(camera field of view and render resolution), at most the quality level's width"),
     ("EXPLICIT", "Explicit", "Sky texture width given below (height is half the width)"),
 ]
 
@@ -107,6 +108,11 @@ class SkyAddonSceneSettings(bpy.types.PropertyGroup):
     texture_width: IntProperty(
         name="Width", default=1024, min=16, max=16384,
         description="Width of the equirectangular sky texture in pixels (height = width/2)")
+    sky_tolerance: FloatProperty(
+        name="Sky Tolerance", default=0.0, min=0.0, max=1.0, soft_max=0.2, precision=3,
+        description="Allowed relative sky error (0.01 = 1 %): the cheapest measured sky "
+                    "settings within it are baked (wavelengths, steps, table), and species "
+                    "whose effect is below it are left out. 0 = the kernel's converged defaults")
     emissive_preview: BoolProperty(
         name="Emissive Clouds (fast preview)", default=False,
         description="The seed project's approximation: clouds glow by themselves instead of "
@@ -125,6 +131,10 @@ class SkyAddonSceneSettings(bpy.types.PropertyGroup):
     cloud_voxel_size_m: FloatProperty(
         name="Voxel Size", default=10.0, min=0.01, max=1000.0, unit="LENGTH",
         description="Voxel size of a new cloud's density grid in metres")
+    cloud_voxel_size_auto: BoolProperty(
+        name="Auto Voxel Size", default=False,
+        description="New clouds size their voxels from their size on screen (about one "
+                    "pixel per voxel at the cloud's nearest point)")
     cloud_phase: EnumProperty(name="Phase Function", items=CLOUD_PHASES, default="MIE")
 
     # --- bake state (written by the bakes, read by the panel) ------------------------
@@ -145,11 +155,16 @@ class SkyAddonCloudSettings(bpy.types.PropertyGroup):
                       description="Seed of the cloud's noise (different shapes, same preset)")
     voxel_size_m: FloatProperty(name="Voxel Size", default=10.0, min=0.01, max=1000.0,
                                 unit="LENGTH",
-                                description="Voxel size of the density grid in metres")
+                                description="Voxel size of the density grid in metres (used "
+                                            "unless Auto Voxel Size is on)")
+    voxel_size_auto: BoolProperty(
+        name="Auto Voxel Size", default=False,
+        description="Voxel size from the cloud's size on screen: one voxel projects to about "
+                    "one pixel at its nearest point (camera and render resolution)")
     size_m: FloatProperty(name="Size", default=800.0, min=0.01, unit="LENGTH",
                           description="Footprint width the cloud was added with (scales "
                                       "the preset's noise wavelengths with the object)")
-    density_scale: FloatProperty(name="Density", default=1.0, min=0.0, max=100.0,
+    density_scale: FloatProperty(name="Density", default=1.0, min=0.0, max=1000.0,
                                  soft_max=10.0,
                                  description="Multiplier of the preset's peak extinction")
     volume_object: PointerProperty(name="Volume", type=bpy.types.Object,

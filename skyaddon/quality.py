@@ -1,7 +1,8 @@
 """Render quality levels: ``presets/quality/<name>.toml``, validated into a frozen record.
 
-Each preset has the sections ``[render]``, ``[light_paths]``, ``[view]``, ``[sky]`` and
-``[clouds]``; every key is required, typed and range-checked, and unknown keys are
+Each preset has the sections ``[render]``, ``[light_paths]``, ``[view]``, ``[sky]``,
+``[clouds]`` and ``[expected]`` (the measured render time and relative RMS error the
+panel shows; docs/TRADEOFFS_CYCLES.md); every key is required, typed and range-checked, and unknown keys are
 refused, so a typo in a preset fails loudly with the field's dotted name
 (``light_paths.volume_bounces``) instead of silently rendering with a default.
 This module does not import ``bpy``: the CLI validates ``--quality`` before Blender work.
@@ -41,6 +42,10 @@ class QualityPreset:
     look: str
     sky_texture_width: int           # equirectangular width in pixels; height = width / 2
     volume_clipping: float           # Volume data render clipping (Cycles drops σt below it)
+    volume_biased: bool              # Cycles' biased ray marching instead of null scattering
+    volume_step_rate: float          # ray-marching step = rate × voxel size (biased only)
+    expected_render_time_s: float    # measured (docs/TRADEOFFS_CYCLES.md, the preset's comments)
+    expected_rms_error: float        # measured RMSE / mean of a converged reference
 
 
 # (section, key, python type, minimum, maximum, QualityPreset field)
@@ -65,6 +70,10 @@ _SCHEMA = (
     ("view", "look", str, None, None, "look"),
     ("sky", "texture_width", int, 16, 16384, "sky_texture_width"),
     ("clouds", "volume_clipping", float, 0.0, 1.0, "volume_clipping"),
+    ("light_paths", "volume_biased", bool, None, None, "volume_biased"),
+    ("light_paths", "volume_step_rate", float, 0.01, 100.0, "volume_step_rate"),
+    ("expected", "render_time_s", float, 0.0, 1e7, "expected_render_time_s"),
+    ("expected", "rms_error", float, 0.0, 100.0, "expected_rms_error"),
 )
 
 

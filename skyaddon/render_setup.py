@@ -66,6 +66,11 @@ def apply_quality(scene, quality_name, *, emissive_preview=False, has_clouds=Non
     cycles.sample_clamp_direct = preset.clamp_direct_display * radiance_per_display
     cycles.sample_clamp_indirect = preset.clamp_indirect_display * radiance_per_display
     cycles.use_light_tree = preset.light_tree
+    # Null scattering (Cycles 5.0's default) builds a majorant grid of the volumes for
+    # every render, a fixed cost that dominated small previews (docs/TRADEOFFS_CYCLES.md);
+    # the preset decides, from those measurements.
+    cycles.volume_biased = preset.volume_biased
+    cycles.volume_step_rate = preset.volume_step_rate
 
     scene.view_settings.view_transform = preset.view_transform
     scene.view_settings.look = preset.look
@@ -99,4 +104,8 @@ def apply_quality(scene, quality_name, *, emissive_preview=False, has_clouds=Non
         "emissive_preview": bool(emissive_preview),
         "clouds_updated": clouds_updated,
         "sky_texture_width": preset.sky_texture_width,
+        "volume_biased": bool(cycles.volume_biased),
+        "volume_step_rate": float(cycles.volume_step_rate),
+        "expected_render_time_s": preset.expected_render_time_s,
+        "expected_rms_error": preset.expected_rms_error,
     }

@@ -48,7 +48,10 @@ EXPOSURE_KEY = 0.18
 # Fraction of the system's memory a sky bake may use before it is refused.
 MEMORY_FRACTION = 0.5
 # Bumped whenever what the JSON sidecar records changes, so old cache entries re-bake.
-SIDECAR_VERSION = 2
+SIDECAR_VERSION = 3
+# Share of scene.skyaddon.sky_tolerance given to the sky settings' quadrature error; the
+# rest goes to the species left out (the two add at most).
+TOLERANCE_SHARE = 0.5
 
 
 def _kernels_sky():
@@ -87,15 +90,45 @@ def sun_direction_for(scene):
 
 
 def texture_size(scene):
-    """(width, height) of the equirectangular texture: explicit, or the quality's width."""
+    """(width, height) of the equirectangular texture.
+
+    Explicit: the width given.  Auto: texels no larger than one pixel of the scene camera
+    at its render resolution (``kernels.scene_needs.sky_texture_size``), capped by the
+    quality level's width (:func:`.scene_fit.auto_sky_texture_size`); so a small render
+    bakes a small sky, and a resolution change re-bakes it (the size is in the hash).
+    """
     settings = scene.skyaddon
     if settings.texture_size == "EXPLICIT":
         width = int(settings.texture_width)
     else:
-        width = quality_presets.load_quality(settings.quality).sky_texture_width
+        from . import scene_fit
+        cap = quality_presets.load_quality(settings.quality).sky_texture_width
+        width = scene_fit.auto_sky_texture_size(scene, cap)[0]
     if width < 16 or width % 2:
         raise ValueError(f"texture_width: must be an even number >= 16, got {width}")
     return width, width // 2
+
+
+def sky_quality_settings(tolerance):
+    """Kernel sky settings for a relative sky tolerance (``scene.skyaddon.sky_tolerance``).
+
+    0: None (the kernel's converged defaults).  Otherwise the cheapest measured settings
+    whose worst-situation relative luminance error is within half of it (and CIEDE2000
+    ≤ 1), ``kernels.scene_needs.choose_sky_quality``; the other half is the budget of the
+    species left out (:func:`neglected_species`).  The two relative errors add at most
+    (triangle inequality), so the bake stays within the whole tolerance.  A tolerance
+    tighter than anything measured is refused naming ``sky_tolerance``.
+    """
+    tolerance = float(tolerance)
+    if not (math.isfinite(tolerance) and tolerance >= 0.0):
+        raise ValueError(f"sky_tolerance: must be a finite number >= 0, got {tolerance!r}")
+    if tolerance == 0.0:
+        return None
+    from ..kernels import scene_needs
+    try:
+        return scene_needs.choose_sky_quality(TOLERANCE_SHARE * tolerance)
+    except ValueError as exc:
+        raise ValueError(f"sky_tolerance: {exc}") from None
 
 
 def _preset_file_digest(folder, name):
@@ -136,6 +169,11 @@ def sky_inputs(scene):
             "ozone": round(float(settings.ozone_density), 9),
         }
         inputs["ground_albedo"] = round(float(settings.ground_albedo), 9)
+        tolerance = round(float(settings.sky_tolerance), 9)
+        inputs["sky_tolerance"] = tolerance
+        choice = sky_quality_settings(tolerance)
+        inputs["sky_settings"] = None if choice is None else {
+            key: choice[key] for key in ("wavelengths", "view_steps", "table", "expected_error")}
     else:
         inputs["turbidity"] = round(float(settings.turbidity), 9)
     from .. import kernels
@@ -163,11 +201,40 @@ def build_model(inputs):
     return preetham.Preetham(inputs["turbidity"])
 
 
+def neglected_species(inputs, model):
+    """Species of ``model`` whose removal changes the sky by less than half the tolerance
+    (``kernels.scene_needs.negligible_species``; see :func:`sky_quality_settings`), [] when the tolerance is 0 or the model
+    is not spectral.  Species already at zero density are not listed (nothing to drop)."""
+    tolerance = inputs.get("sky_tolerance", 0.0)
+    if inputs["model"] != "PHYSICAL" or not tolerance:
+        return []
+    from ..kernels import scene_needs
+    names = scene_needs.negligible_species(model, np.asarray(inputs["sun_direction"], dtype=float),
+                                           tolerance=(1.0 - TOLERANCE_SHARE) * tolerance,
+                                           altitude_m=inputs["altitude_m"])
+    present = {s.name for s in model.species if s.density_multiplier != 0.0}
+    return [name for name in names if name in present]
+
+
+def _kernel_arguments(inputs, model):
+    """(model without the neglected species, neglected names, bake_equirect kwargs)."""
+    kwargs = {"altitude_m": inputs["altitude_m"], "working_space": inputs["working_space"]}
+    neglected = neglected_species(inputs, model)
+    if neglected:
+        model = model.with_density_multipliers({name: 0.0 for name in neglected})
+    settings = inputs.get("sky_settings")
+    if settings:
+        from ..kernels import quality_model
+        kwargs.update(quality_model.SkySettings(settings["wavelengths"], settings["view_steps"],
+                                                settings["table"]).bake_arguments())
+    return model, neglected, kwargs
+
+
 def bake_arguments(scene):
     """``(model, sun_dir, width, height, kwargs)`` exactly as Bake Sky calls the kernel."""
     inputs = sky_inputs(scene)
-    kwargs = {"altitude_m": inputs["altitude_m"], "working_space": inputs["working_space"]}
-    return (build_model(inputs), np.asarray(inputs["sun_direction"], dtype=float),
+    model, _neglected, kwargs = _kernel_arguments(inputs, build_model(inputs))
+    return (model, np.asarray(inputs["sun_direction"], dtype=float),
             inputs["width"], inputs["height"], kwargs)
 
 
@@ -264,14 +331,15 @@ def bake_sky_file(scene, progress=None):
         timings["write_s"] = 0.0
     else:
         sky = _kernels_sky()
-        model = build_model(inputs)
+        t1 = time.perf_counter()
+        model, neglected, kwargs = _kernel_arguments(inputs, build_model(inputs))
+        timings["neglect_s"] = time.perf_counter() - t1
         width, height = inputs["width"], inputs["height"]
         t1 = time.perf_counter()
         try:
             bake = sky.bake_equirect(model, np.asarray(inputs["sun_direction"]), width, height,
-                                     altitude_m=inputs["altitude_m"],
-                                     working_space=inputs["working_space"], progress=progress,
-                                     memory_limit_bytes=memory_limit_bytes())
+                                     progress=progress, memory_limit_bytes=memory_limit_bytes(),
+                                     **kwargs)
         except MemoryError as exc:
             # The kernel states the bytes needed; say which setting to lower.
             raise type(exc)(f"texture_width: {exc}") from None
@@ -296,7 +364,10 @@ def bake_sky_file(scene, progress=None):
             "kernel_mean_luminance_cd_m2": _jsonable(
                 getattr(bake, "mean_luminance_cd_m2", None)),
             "working_space": str(getattr(bake, "working_space", inputs["working_space"])),
-            "parameters": _jsonable(getattr(bake, "parameters", {})),
+            "parameters": _jsonable(dict(getattr(bake, "parameters", {}) or {},
+                                         neglected_species=neglected,
+                                         sky_tolerance=inputs.get("sky_tolerance", 0.0))),
+            "neglected_species": neglected,
         }
         _write_json_atomic(json_path, record)
         timings["write_s"] = time.perf_counter() - t2
@@ -428,6 +499,8 @@ def bake_and_apply_sky(context_or_scene, progress=None):
         "replaced_world": replaced_world,
         "warnings": warnings,
         "parameters": record.get("parameters", {}),
+        "neglected_species": record.get("neglected_species", []),
+        "sky_tolerance": record["inputs"].get("sky_tolerance", 0.0) if "inputs" in record else 0.0,
         "timings_s": timings,
     }
 

@@ -81,3 +81,31 @@ def reset_scene():
     """An empty file (no objects, worlds or lights); the add-on stays enabled."""
     bpy.ops.wm.read_homefile(use_empty=True)
     return bpy.context.scene
+
+
+def render_pixels(scene, folder):
+    """Render ``scene`` with Cycles and return its scene-linear RGB as float32 (H, W, 3).
+
+    The Render Result is saved as an uncompressed 32-bit EXR (Blender cannot hand its
+    pixels to Python in background mode) and read back with the OpenImageIO module that
+    ships with ``bpy``.
+    """
+    import numpy as np
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    settings = scene.render.image_settings
+    settings.media_type = "IMAGE"
+    settings.file_format = "OPEN_EXR"
+    settings.color_mode = "RGB"
+    settings.color_depth = "32"
+    settings.exr_codec = "NONE"
+    path = os.path.join(str(folder), "render.exr")
+    bpy.data.images["Render Result"].save_render(path, scene=scene)
+    bpy.utils.expose_bundled_modules()
+    import OpenImageIO as oiio
+    image = oiio.ImageInput.open(path)
+    try:
+        pixels = np.asarray(image.read_image("float"), dtype=np.float32)
+    finally:
+        image.close()
+    os.remove(path)
+    return pixels[..., :3]

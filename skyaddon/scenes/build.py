@@ -187,8 +187,11 @@ def _build_clouds(spec, scene):
     for cloud in spec.clouds:
         obj = cloud_objects.add_cloud(scene, preset=cloud.preset, location_m=cloud.location_m,
                                       size_m=cloud.size_m, seed=cloud.seed)
+        # A scene file's voxel size is explicit; without one the voxels follow the
+        # cloud's size on screen (kernels.scene_needs.cloud_voxel_size_m).
         if cloud.voxel_size_m > 0:
             obj.skyaddon_cloud.voxel_size_m = cloud.voxel_size_m
+        obj.skyaddon_cloud.voxel_size_auto = not cloud.voxel_size_m > 0
         clouds.append(obj)
     return clouds
 
