@@ -87,7 +87,7 @@ def test_c_rejects_inconsistent_arrays():
     elements, parameters, keys = (evaluate.pack_elements(description.elements),
                                   evaluate.pack_parameters(description, 8.0),
                                   evaluate.pack_stream_keys(description, 0))
-    out = np.empty((layout.brick_count, 8, 8, 8), dtype=np.float32)
+    out = np.zeros((layout.brick_count, 8, 8, 8), dtype=np.float32)  # empty() may hold NaN bit patterns
     bad_ids = layout.element_ids.copy()
     bad_ids[0] = len(description.elements)
     with pytest.raises(ValueError, match="element_ids"):
