@@ -2,7 +2,7 @@
 billow carve and the analytic field gradient it uses.
 
 Expected numbers come from the formulas of kernels/clouds/profile.py and field.py
-(ramp = ((z − z_base)/Δ)^(2/3), F_e = F − η·(e·T·(1 − N) + d_b·|∇F|·(1 − D))) or from
+(ramp = ((z − z_base)/Δ)^(2/3), F_e = F − η·(e·T·(1 − N) + d_b·|∇F|·(1 − W))) or from
 geometry, never from a previous run.
 """
 import dataclasses
@@ -229,8 +229,8 @@ def carved_radius(description, direction, seed, radius):
 
 @pytest.mark.parametrize("stiffness", [2.0, 10.0])
 def test_billow_carve_moves_the_surface_inward_by_its_depth_in_metres(stiffness):
-    # The carve d_b·|∇F|·(1 − D) is a displacement: the surface moves inward by about
-    # d_b·(1 − D) metres whatever the field's steepness (a stiffness of 10 is 5× steeper).
+    # The carve d_b·|∇F|·(1 − W) is a displacement: the surface moves inward by about
+    # d_b·(1 − W) metres whatever the field's steepness (a stiffness of 10 is 5× steeper).
     radius, depth = 100.0, 4.0
     settings = NoiseSettings(worley_wavelength_m=30.0, worley_octaves=2, billow_mix=0.0,
                              billow_depth_m=depth, octaves=0)
@@ -302,3 +302,16 @@ def test_sparse_bake_with_profile_equals_dense_reference(tmp_path):
     reference = sigma_t_per_m(description, index * voxel, seed=2).astype(np.float32)
     assert np.count_nonzero(reference) > 1000
     np.testing.assert_allclose(stored, reference, rtol=1e-5, atol=field.prune_tolerance_per_m(description))
+
+
+def test_the_new_terms_are_deterministic_per_seed_and_change_with_it():
+    description = load_cloud_preset("cumulus-humilis").placed(center_m=(0.0, 0.0, 1500.0), size_m=400.0)
+    points = np.random.default_rng(6).uniform((-200, -200, 1480), (200, 200, 1700), size=(20000, 3))
+    a = sigma_t_per_m(description, points, seed=3)
+    b = sigma_t_per_m(description, points, seed=3)
+    c = sigma_t_per_m(description, points, seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert np.count_nonzero(a) > 2000 and np.mean(a != c) > 0.05
+    # Only the seed differs, and it cannot move the base: both are 0 below it.
+    below = points[:, 2] < 1500.0
+    assert np.all(a[below] == 0.0) and np.all(c[below] == 0.0)

@@ -7,13 +7,13 @@ docs/NUMERICS.md, "Clouds"):
 1. warp:    p' = p + d(p)                                     (:mod:`.warp`, |d_i| ≤ A)
 2. field:   F(p') = Σᵢ ± sᵢ·max(0, 1 − |Dᵢ(p')|²/Rᵢ²)³         (Blender ``densfunc``)
 3. detail:  N(p') = (1 − b)·clip(½ + c·fBm(p'/λ_d)/Σgainᵏ, 0, 1) + b·billows(p'/λ_b) ∈ [0, 1]
-            D(p') = domes(p'/λ_b) ∈ [0, 1]: Σₖ gᵏ·sqrt(max(0, 1 − F1ₖ²))/Σₖ gᵏ, the mean
+            W(p') = domes(p'/λ_b) ∈ [0, 1]: Σₖ gᵏ·sqrt(max(0, 1 − F1ₖ²))/Σₖ gᵏ, the mean
             over the Worley octaves of unit spheres about their feature points
             (:mod:`.noise`); billows and domes share the F1 of each octave
-4. erosion: F_e = F − η(z)·(e·T·(1 − N) + d_b·|∇F|·(1 − D))
+4. erosion: F_e = F − η(z)·(e·T·(1 − N) + d_b·|∇F|·(1 − W))
             The e term eats the shell where F ≈ T and spares the core where F ≫ T.  The
             billow term is a displacement: to first order (F(p − δn) ≈ F − δ|∇F|) it
-            moves the surface inward by δ = d_b·(1 − D) metres, whatever the steepness
+            moves the surface inward by δ = d_b·(1 − W) metres, whatever the steepness
             of the metaball field, so the surface follows unions of spheres about the
             Worley feature points of every octave (the cauliflower turrets of a cumulus
             top, with creases d_b deep between them), while the core, where the summed
@@ -27,7 +27,7 @@ saturates at σt_max in the core ("densest at the centre with a smooth exponenti
 toward the edge").  ramp(z) ∈ [0, 1] (0 below the condensation level) and the erosion
 weight η(z) ∈ [f_base, 1] are the height profile of :mod:`.profile`, functions of the
 true (unwarped) altitude z, so the base is flat; without a profile both are 1.  Without
-noise (e = m = β = A = 0) and profile σt is a non-decreasing function of F, so it is
+noise (e = m = d_b = A = 0) and profile σt is a non-decreasing function of F, so it is
 maximal at an isolated ball's centre and falls monotonically along any radius; it is
 exactly 0 wherever F ≤ T, in particular outside every element's influence.
 Values below ``prune_tolerance_per_m`` are set to exactly 0 (they become background).
@@ -75,8 +75,8 @@ def metaball_field_gradient(elements, points_m: np.ndarray) -> np.ndarray:
 
 
 def detail_terms(description: CloudDescription, points_m: np.ndarray, seed: int):
-    """(N, D) of step 3 at world points (..., 3) in metres: the detail mix N ∈ [0, 1] and
-    the Worley domes D ∈ [0, 1] (D = 1 where they are not used: no carving)."""
+    """(N, W) of step 3 at world points (..., 3) in metres: the detail mix N ∈ [0, 1] and
+    the Worley domes W ∈ [0, 1] (W = 1 where they are not used: no carving)."""
     settings = description.noise
     points_m = np.asarray(points_m, dtype=np.float64)
     if settings.octaves > 0:
@@ -114,7 +114,7 @@ def warped_points_m(description: CloudDescription, points_m: np.ndarray, seed: i
 
 def density_from_field(field_value, detail, description: CloudDescription, billows=None,
                        z_m=None, gradient_norm=None) -> np.ndarray:
-    """Steps 4–5: σt (m⁻¹) from the field F, the detail N, the domes D and |∇F| (m⁻¹)
+    """Steps 4–5: σt (m⁻¹) from the field F, the detail N, the domes W and |∇F| (m⁻¹)
     (either None: no billow carve) and the true altitude z in metres (None: no height
     profile), arrays of the same shape."""
     s = description.noise

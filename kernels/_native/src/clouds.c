@@ -8,8 +8,8 @@
  *   value and gradient noise: Perlin 2002 ("Improving Noise") fade and gradient set
  *   Worley F1: Worley 1996, one jittered feature point per cell, 27-cell search
  *   field:     Blender mball_tessellate.cc densfunc, s * max(0, 1 - |D|^2/R^2)^3
- *   erosion:   F_e = F - eta(z) (e T (1 - N) + d_b |grad F| (1 - B))
- *              (B: Worley billows, d_b: billow depth, grad F: MetaElement.field_gradient)
+ *   erosion:   F_e = F - eta(z) (e T (1 - N) + d_b |grad F| (1 - W))
+ *              (W: Worley domes, d_b: billow depth, grad F: MetaElement.field_gradient)
  *   density:   sigma_max * (1 - exp(-max(0, F_e - T)/w)) * (1 - m (1 - N)) * ramp(z)
  *   profile:   ramp(z) = clip((z - z_base)/ramp, 0, 1)^(2/3), eta(z) = f + (1 - f) h(z)
  *              (kernels/clouds/profile.py: adiabatic cloud base, Brenguier et al. 2000;
@@ -293,7 +293,7 @@ typedef struct {
     WorleyCache worley[MAX_OCTAVES];
 } NoiseCaches;
 
-/* Detail N in [0, 1] at a (warped) world point, and the Worley domes D into *billows_out
+/* Detail N in [0, 1] at a (warped) world point, and the Worley domes W into *billows_out
  * (1 when unused) (field.detail_terms, noise.billows_and_domes). */
 static double detail_noise(const NoiseContext *ctx, NoiseCaches *caches, const double *p,
                            double *billows_out)
