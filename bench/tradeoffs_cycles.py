@@ -8,7 +8,7 @@ Usage (from the repository root; the machine's 2 cores, nothing else heavy runni
 
 The scene is skyline-sunset (presets/scenes/skyline-sunset.toml) built and baked once by
 the add-on's headless pipeline (sky texture 1024×512, cloud voxels 10 m, as the preview
-level bakes them), rendered at ``--width``×``--height`` (default 160×100; 96×60 with --quick) on the CPU.
+level bakes them), rendered at ``--width``×``--height`` (default 240×150; 96×60 with --quick) on the CPU.
 Every setting is compared with a reference rendered in the same run (many samples, 128
 volume bounces, null scattering, no denoising, no adaptive sampling).
 
@@ -185,7 +185,7 @@ def pareto_front(points):
 def measure(quick, width, height):
     scratch = tempfile.mkdtemp(prefix="skyaddon-tradeoffs-cycles-")
     root, scene, clouds = build_default_scene(width, height, scratch)
-    reference_samples = 128 if quick else 256
+    reference_samples = 128 if quick else 512
     reference_values = {"samples": reference_samples, "volume_bounces": 128, "max_bounces": 128,
                         "volume_biased": False}
     apply_setting(root, scene, reference_values, seed=1000)
@@ -200,6 +200,18 @@ def measure(quick, width, height):
         return np.clip(image * display_scale, 0.0, 1.0)
 
     reference_display = display(reference)
+    # Where the clouds are: pixels whose display value changes by > 0.05 when the cloud
+    # volumes are hidden (a 64 spp biased render without them); the bounce and emissive
+    # settings only act there, so they also get errors over these pixels alone.
+    volumes = [o for o in scene.objects if o.type == "VOLUME" and not o.hide_render]
+    for obj in volumes:
+        obj.hide_render = True
+    apply_setting(root, scene, {"samples": 64}, seed=7)
+    without_clouds, _ = render_once(scene, scratch)
+    for obj in volumes:
+        obj.hide_render = False
+    cloud_mask = np.max(np.abs(display(without_clouds) - reference_display), axis=-1) > 0.05
+    _log(f"cloud pixels: {int(cloud_mask.sum())} of {cloud_mask.size}")
     rows = []
     for name, group, values in settings_list(quick):
         v = apply_setting(root, scene, values, seed=0)
@@ -215,6 +227,8 @@ def measure(quick, width, height):
                      "d_rmse": rmse(display(image_a), reference_display),
                      "d_rmse_b": rmse(display(image_b), reference_display),
                      "d_noise": rmse(display(image_a), display(image_b)) / math.sqrt(2.0),
+                     "cloud_d_rmse": rmse(display(image_a)[cloud_mask], reference_display[cloud_mask]),
+                     "cloud_mean_ratio": float(np.mean(image_a[cloud_mask]) / np.mean(reference[cloud_mask])),
                      "mean_ratio": float(np.mean(image_a) / mean_ref)})
         _log(f"{name:45s} {rows[-1]['seconds']:7.2f} s  RMSE {error:.4g}  noise {rows[-1]['noise']:.4g}")
     # The reference's own noise from the best-sampled unbiased, undenoised setting (1/√N).
@@ -239,20 +253,22 @@ def measure(quick, width, height):
     return {"rows": rows, "reference_s": reference_s, "reference_samples": reference_samples,
             "reference_noise": reference_noise, "reference_d_noise": reference_d_noise,
             "exposure_ev": float(scene.view_settings.exposure), "peak": peak, "mean_reference": mean_ref,
-            "width": width, "height": height, "clouds": len(clouds), "quick": quick}
+            "width": width, "height": height, "clouds": len(clouds), "quick": quick,
+            "cloud_pixels": int(cloud_mask.sum())}
 
 
 # --- report ----------------------------------------------------------------------------------
 
 def table(result):
     lines = ["| setting | group | time s | RMSE | rel. RMSE | PSNR dB | noise | bias | display RMSE | "
-             "display PSNR dB | display noise | display bias | mean / ref | Pareto |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "display PSNR dB | display noise | display bias | mean / ref | clouds: display RMSE | clouds: mean / ref | Pareto |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         lines.append(f"| {r['name']} | {r['group']} | {r['seconds']:.2f} | {r['rmse']:.4g} | "
                      f"{100 * r['rel_rmse']:.1f} % | {r['psnr_db']:.1f} | {r['noise']:.4g} | {r['bias']:.4g} | "
                      f"{r['d_rmse']:.4f} | {r['d_psnr_db']:.1f} | {r['d_noise']:.4f} | {r['d_bias']:.4f} | "
-                     f"{r['mean_ratio']:.3f} | {'**yes**' if r['pareto'] else ''} |")
+                     f"{r['mean_ratio']:.3f} | {r['cloud_d_rmse']:.4f} | {r['cloud_mean_ratio']:.3f} | "
+                     f"{'**yes**' if r['pareto'] else ''} |")
     return "\n".join(lines)
 
 
@@ -315,7 +331,9 @@ sqrt(RMSE² − noise² − reference noise²) (see the bench's docstring). Disp
 same after × 2^exposure ({result['exposure_ev']:.2f} EV, from the sky bake) and clipping to [0, 1]
 (fireflies dominate the scene-linear numbers; the Pareto front is on the display RMSE). Time: `render.render` wall
 seconds, mean of the two seeds. "mean / ref" is the image mean over the reference's: below 1 the
-setting loses light (too few bounces).
+setting loses light (too few bounces). "clouds:" columns: the same over the {result['cloud_pixels']} pixels
+where the clouds change the display image by more than 0.05 (found with a render with the volumes
+hidden), where bounces and the emissive approximation act.
 
 ![error against time](images/tradeoffs_cycles/error_vs_time.png)
 
@@ -342,7 +360,8 @@ def findings_text(result):
             out.append(f"- {label}: {ra['seconds']:.2f} s → {rb['seconds']:.2f} s ({saved:+.0f} % time saved), "
                        f"display RMSE {ra['d_rmse']:.4f} → {rb['d_rmse']:.4f}, display bias {ra['d_bias']:.4f} → "
                        f"{rb['d_bias']:.4f}, scene-linear RMSE {ra['rmse']:.4g} → {rb['rmse']:.4g}, "
-                       f"mean/ref {ra['mean_ratio']:.3f} → {rb['mean_ratio']:.3f}.")
+                       f"cloud pixels mean/ref {ra['cloud_mean_ratio']:.3f} → {rb['cloud_mean_ratio']:.3f}, "
+                       f"cloud display RMSE {ra['cloud_d_rmse']:.4f} → {rb['cloud_d_rmse']:.4f}.")
     pair("preview level, null scattering", "preview level, biased", "Biased ray marching at the preview level")
     pair("final level, null scattering", "final level, biased", "Biased ray marching at the final level")
     pair("null scattering, 16 spp", "16 spp", "Biased vs null scattering, 16 spp undenoised")
@@ -353,8 +372,8 @@ def findings_text(result):
     bounces = sorted((r for r in result["rows"] if r["group"] == "volume bounces"),
                      key=lambda r: r["values"]["volume_bounces"])
     if bounces:
-        out.append("- Volume bounces (mean / ref): " + ", ".join(
-            f"{r['values']['volume_bounces']}: {r['mean_ratio']:.3f} (display RMSE {r['d_rmse']:.4f})"
+        out.append("- Volume bounces (cloud pixels, mean / ref): " + ", ".join(
+            f"{r['values']['volume_bounces']}: {r['cloud_mean_ratio']:.3f} (cloud display RMSE {r['cloud_d_rmse']:.4f})"
             for r in bounces) + ".")
     return "\n".join(out)
 
@@ -363,11 +382,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer settings, 96x60 px and a 128-sample reference (~2-3 min)")
     parser.add_argument("--doc", action="store_true", help=f"write {os.path.relpath(DOC_PATH, REPO)} and its plot")
-    parser.add_argument("--width", type=int, default=None, help="default 160 (96 with --quick)")
-    parser.add_argument("--height", type=int, default=None, help="default 100 (60 with --quick)")
+    parser.add_argument("--width", type=int, default=None, help="default 240 (96 with --quick)")
+    parser.add_argument("--height", type=int, default=None, help="default 150 (60 with --quick)")
     args = parser.parse_args(argv)
-    args.width = args.width or (96 if args.quick else 160)
-    args.height = args.height or (60 if args.quick else 100)
+    args.width = args.width or (96 if args.quick else 240)
+    args.height = args.height or (60 if args.quick else 150)
     if args.width < 4 or args.height < 4:
         parser.error("--width/--height: at least 4 pixels")
     started = time.perf_counter()

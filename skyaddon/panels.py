@@ -150,7 +150,7 @@ def draw_render(layout, context):
                        f"{'biased' if preset.volume_biased else 'null-scattering'} volumes",
                   icon="SETTINGS")
         box.label(text=f"Measured: about {preset.expected_render_time_s:.0f} s on 2 CPU cores, "
-                       f"RMS error {100 * preset.expected_rms_error:.1f} % of the mean", icon="TIME")
+                       f"RMS error {100 * preset.expected_rms_error:.1f} % of display white", icon="TIME")
     col.prop(settings, "emissive_preview")
     layout.operator("skyaddon.setup_render", icon="RENDER_STILL")
     col = layout.column()

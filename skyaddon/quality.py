@@ -45,7 +45,7 @@ class QualityPreset:
     volume_biased: bool              # Cycles' biased ray marching instead of null scattering
     volume_step_rate: float          # ray-marching step = rate × voxel size (biased only)
     expected_render_time_s: float    # measured (docs/TRADEOFFS_CYCLES.md, the preset's comments)
-    expected_rms_error: float        # measured RMSE / mean of a converged reference
+    expected_rms_error: float        # display-referred RMSE (fraction of white) vs a converged reference
 
 
 # (section, key, python type, minimum, maximum, QualityPreset field)

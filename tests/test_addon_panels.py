@@ -161,3 +161,32 @@ def test_every_branch_draws(scene):
     # The lamp's direction is shown in the kernel's convention (azimuth 180° = south).
     assert "Elevation 30.0°, azimuth 180.0°" in labels
     assert "Cloud" in labels and "Not baked" in labels
+
+
+def test_render_quality_shows_the_measured_cost_and_the_scene_needs(scene):
+    """The Render Quality section states each level's measured time and error (the
+    preset's [expected] table); the Sky section shows the auto texture, the sky tolerance
+    and the measured settings it picks; an auto-voxel cloud shows its voxel size."""
+    quality = addon_module("skyaddon.quality")
+    settings = scene.skyaddon
+    data = bpy.data.cameras.new("Camera")
+    camera = bpy.data.objects.new("Camera", data)
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    settings.sky_tolerance = 0.1
+    settings.cloud_voxel_size_auto = True
+    addon_module("skyaddon.cloud_objects").add_cloud(scene, location_m=(0.0, 3000.0, 500.0), size_m=400.0)
+    for level in ("preview", "final", "reference"):
+        settings.quality = level
+        preset = quality.load_quality(level)
+        records = _draw_all(bpy.context)
+        labels = [label for r in records.values() for label in r["labels"]]
+        assert (f"Measured: about {preset.expected_render_time_s:.0f} s on 2 CPU cores, "
+                f"RMS error {100 * preset.expected_rms_error:.1f} % of display white") in labels
+        props = {p for r in records.values() for p in r["props"]}
+        assert ("SkyAddonSceneSettings", "sky_tolerance") in props
+        assert ("SkyAddonCloudSettings", "voxel_size_auto") in props
+        assert ("SkyAddonCloudSettings", "voxel_size_m") not in props    # auto: shown as a label
+        assert any(label.startswith("Texture ") and "(camera and resolution)" in label for label in labels)
+        assert any("wavelengths" in label and "measured error" in label for label in labels)
+        assert any(label.startswith("Voxel ") and label.endswith("m (about one pixel)") for label in labels)

@@ -111,6 +111,8 @@ def test_apply_quality_sets_cycles_and_drops_volume_bounces_without_clouds(quali
         assert scene.cycles.samples == preset.samples
         assert scene.cycles.use_denoising == preset.denoise
         assert scene.cycles.use_light_tree == preset.light_tree
+        assert scene.cycles.volume_biased == preset.volume_biased
+        assert scene.cycles.volume_step_rate == pytest.approx(preset.volume_step_rate)
         assert scene.cycles.max_bounces == preset.max_bounces
         assert scene.cycles.sample_clamp_indirect == pytest.approx(preset.clamp_indirect_display)
         assert scene.view_settings.view_transform == preset.view_transform
@@ -183,3 +185,22 @@ def test_clamps_are_display_referred_through_the_film_exposure(quality, monkeypa
         assert result["clamp_indirect"] == pytest.approx(expected, rel=1e-6)
         # What the clamp means on screen does not change with the exposure.
         assert scene.cycles.sample_clamp_indirect * 2.0 ** exposure == pytest.approx(10.0)
+
+
+def test_levels_state_their_measured_cost_and_error(quality):
+    """Each level carries its measured time and error for the panel: more time buys less
+    error, and only the reference is unbiased (null scattering) by construction."""
+    levels = [quality.load_quality(n) for n in ("preview", "final", "reference")]
+    for lower, higher in zip(levels, levels[1:]):
+        assert 0.0 < lower.expected_render_time_s < higher.expected_render_time_s
+        assert higher.expected_rms_error < lower.expected_rms_error
+    assert all(0.0 < level.expected_rms_error < 1.0 for level in levels)   # fraction of display white
+    assert [level.volume_biased for level in levels] == [True, True, False]
+    data = copy.deepcopy(_raw(quality, "preview"))
+    data["expected"]["rms_error"] = -0.1
+    with pytest.raises(quality.QualityError, match=r"expected\.rms_error"):
+        quality.parse_quality("preview", data)
+    data = copy.deepcopy(_raw(quality, "preview"))
+    data["light_paths"]["volume_biased"] = 1
+    with pytest.raises(quality.QualityError, match=r"light_paths\.volume_biased"):
+        quality.parse_quality("preview", data)
