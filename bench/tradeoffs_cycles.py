@@ -310,6 +310,33 @@ def plot(result, path):
     os.replace(temporary, path)
 
 
+DECISIONS = """## The quality levels chosen from these measurements (presets/quality/*.toml)
+
+- **preview** = "preview level, biased": 16 spp, adaptive 0.05, OpenImageDenoise, 24 volume
+  bounces, biased ray marching at step rate 1.  On the Pareto front; biased ray marching cuts
+  the render to about a third at 240×150 with no measurable change of error or cloud
+  brightness, and at 960×600 the README command's render stage took 48 s biased vs 65 s null
+  scattering (same machine and load ≈ 3.9): the headless engineer's "~25 s of ~100 s" holds.
+  "16 spp denoised, 8 bounces" is also on the front and 20 % faster, but its clouds keep
+  only ~0.77 of the reference's light (vs ~0.83): grey clouds, the look the preview must not
+  misrepresent, so 24 bounces stay.  Step rates 4 and 16 measured no worse here, but the
+  clouds are only ~2000 of 36 000 pixels; rate 1 keeps the step at the voxel size.
+- **final** = "final level, biased": 64 spp, adaptive 0.02, denoised, 64 volume bounces,
+  biased.  On the front, half the time of the same level with null scattering at the same
+  error and cloud brightness.
+- **reference** keeps null scattering (unbiased by construction), 1024 spp, 128 bounces,
+  no denoising: the configuration this bench uses as its reference.
+- The emissive approximation reaches the front only by being ~13 % faster than 24 physical
+  bounces at the same samples (1.80 vs 2.07 s), with a larger bias (display bias 0.024 vs
+  0.018, cloud display RMSE 0.127 vs 0.120); with biased ray marching the physical bounces
+  are nearly as cheap, so no level uses it; it stays an explicit option.
+- Volume bounces are what makes the clouds bright: the cloud pixels' mean (16 spp, biased)
+  is 0.70 of the reference at 0 bounces, 0.80 at 4, 0.88 at 8, 0.94 at 24, 0.96-0.97 at
+  64-128; past ~24 they change the image by a few per cent while the error of every 16-spp
+  row is dominated by noise, which only samples (and the denoiser) reduce.
+"""
+
+
 def write_doc(result, findings):
     plot(result, os.path.join(IMAGE_DIR, "error_vs_time.png"))
     text = f"""# Cycles trade-offs (measured)
@@ -342,6 +369,8 @@ hidden), where bounces and the emissive approximation act.
 ## Findings
 
 {findings}
+
+{DECISIONS}
 """
     temporary = DOC_PATH + ".tmp"
     with open(temporary, "w", encoding="utf-8") as handle:
