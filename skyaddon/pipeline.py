@@ -12,6 +12,11 @@ one-line message names the option or field.  Outputs are written atomically: eac
 is rendered into a temporary name in the output folder and moved into place with
 ``os.replace``, so a reader never sees half a PNG.
 
+The report's ``scene_needs`` says what was modelled because the scene needs it: the sky
+texture size (auto from the camera and resolution), the sky tolerance and the measured
+settings it chose, the species left out, each cloud's voxel size (auto or explicit),
+the Volume objects and volume bounces (none without clouds), and which bakes were reused.
+
 A sun sweep (``--frames 20,10,5``) re-bakes the sky and re-renders once per sun
 elevation, writing ``<name>_f000.png`` …; the clouds are baked once (their density does
 not depend on the sun).

@@ -3,7 +3,8 @@
 Only render settings change here; the scene's objects, worlds and materials stay as they
 are, except that the emissive fast preview switches the add-on's own cloud materials.
 Run it after Bake Sky: the clamps follow the film exposure the sky bake sets.
-Volume bounces are 0 when the scene has no clouds: a bounce budget for volumes costs
+The volume integrator (biased ray marching or null scattering) is the preset's, chosen
+from docs/TRADEOFFS_CYCLES.md.  Volume bounces are 0 when the scene has no clouds: a bounce budget for volumes costs
 time on every path even when no volume is hit (Cycles' default is 0 as well).
 """
 import bpy

@@ -17,6 +17,13 @@ result says it was replaced as the scene's world.
 
 Baked files are named by a hash of every input, so a re-bake with nothing changed loads
 the cached EXR (plus a JSON sidecar with the sun, which the EXR cannot hold).
+
+Only what the scene needs is modelled (issue #6, ``kernels.scene_needs``): an "Auto"
+texture is sized so a texel is no larger than one camera pixel (capped by the quality
+level); a ``sky_tolerance`` > 0 bakes the cheapest measured settings within half of it
+and leaves out the species whose effect is below the other half (recorded in the bake's
+parameters as ``neglected_species``).  All of these are inputs of the hash, so changing
+the camera's resolution re-bakes an auto texture and nothing else does.
 """
 import hashlib
 import json
@@ -52,6 +59,7 @@ SIDECAR_VERSION = 3
 # Share of scene.skyaddon.sky_tolerance given to the sky settings' quadrature error; the
 # rest goes to the species left out (the two add at most).
 TOLERANCE_SHARE = 0.5
+_SKY_QUALITY_CACHE = {}
 
 
 def _kernels_sky():
@@ -124,11 +132,19 @@ def sky_quality_settings(tolerance):
         raise ValueError(f"sky_tolerance: must be a finite number >= 0, got {tolerance!r}")
     if tolerance == 0.0:
         return None
-    from ..kernels import scene_needs
+    from ..kernels import quality_model, scene_needs
+    # The panel asks on every redraw: remember the choice per tolerance and table version.
     try:
-        return scene_needs.choose_sky_quality(TOLERANCE_SHARE * tolerance)
-    except ValueError as exc:
-        raise ValueError(f"sky_tolerance: {exc}") from None
+        stamp = os.stat(quality_model.MEASURED_SKY_ERRORS_PATH).st_mtime_ns
+    except OSError:
+        stamp = None
+    key = (tolerance, stamp)
+    if key not in _SKY_QUALITY_CACHE:
+        try:
+            _SKY_QUALITY_CACHE[key] = scene_needs.choose_sky_quality(TOLERANCE_SHARE * tolerance)
+        except ValueError as exc:
+            raise ValueError(f"sky_tolerance: {exc}") from None
+    return dict(_SKY_QUALITY_CACHE[key])
 
 
 def _preset_file_digest(folder, name):

@@ -17,6 +17,7 @@ import math
 import bpy
 import numpy as np
 import pytest
+from hypothesis import given, settings as hypothesis_settings, strategies as st
 
 pytestmark = pytest.mark.blender
 
@@ -64,6 +65,29 @@ def test_camera_fov_matches_blenders_frame(addon, width, height, fit):
     scene.camera.data.sensor_fit = fit
     scene.camera.data.sensor_height = 24.0
     assert addon["scene_fit"].horizontal_fov_rad(scene) == pytest.approx(_blender_horizontal_fov(scene), rel=1e-6)
+
+
+@hypothesis_settings(max_examples=40, deadline=None)
+@given(width=st.integers(1, 16384), height=st.integers(1, 16384), lens=st.floats(1.0, 5000.0),
+       fit=st.sampled_from(["AUTO", "HORIZONTAL", "VERTICAL"]), quality=st.sampled_from(["preview", "reference"]))
+def test_auto_texture_never_coarser_than_a_pixel_unless_capped(addon, width, height, lens, fit, quality):
+    """Any camera and resolution: FOV equals Blender's, the texture is even, 2:1, within the
+    cap, and its texel is no larger than the central pixel unless the cap is reached."""
+    scene = bpy.context.scene
+    if scene.camera is None:
+        scene = _camera_scene()
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.camera.data.lens = lens
+    scene.camera.data.sensor_fit = fit
+    scene.skyaddon.texture_size = "AUTO"
+    scene.skyaddon.quality = quality
+    fov = addon["scene_fit"].horizontal_fov_rad(scene)
+    assert fov == pytest.approx(_blender_horizontal_fov(scene), rel=1e-6)
+    cap = {"preview": 1024, "reference": 4096}[quality]
+    tex_w, tex_h = addon["sky_world"].texture_size(scene)
+    assert tex_w % 2 == 0 and tex_h * 2 == tex_w and 16 <= tex_w <= cap
+    if tex_w < cap:
+        assert 2 * math.pi / tex_w <= 2 * math.atan(math.tan(fov / 2) / width) * (1 + 1e-9)
 
 
 def test_auto_sky_texture_follows_camera_and_resolution(addon):
@@ -133,10 +157,10 @@ def test_auto_voxel_is_one_pixel_at_the_nearest_point_and_explicit_wins(addon):
 def test_cloud_rebakes_only_when_its_voxel_changes(addon):
     cloud_objects = addon["cloud_objects"]
     scene = _camera_scene(40, 25)
-    proxy = _cloud(addon, scene, distance_m=450.0, size_m=300.0)
+    proxy = _cloud(addon, scene, distance_m=350.0, size_m=300.0)
     first = cloud_objects.bake_and_apply_clouds(scene)[0]
-    extent = max(h - l for h, l in zip(first["bounds_max_m"], first["bounds_min_m"]))
-    assert first["voxel_size_m"] < extent / 32           # not at the kernel's coarsest clamp
+    low, high = addon["scene_fit"].element_bounds_m(cloud_objects.cloud_description(proxy).elements)
+    assert first["voxel_size_m"] < float(np.max(high - low)) / 32 * 0.9   # clear of the coarsest clamp
     assert first["voxel_size_auto"] and first["voxel_size_m"] == pytest.approx(
         cloud_objects.effective_voxel_size_m(proxy, scene))
     assert cloud_objects.cloud_status(proxy, scene) == "BAKED"
