@@ -316,7 +316,8 @@ DECISIONS = """## The quality levels chosen from these measurements (presets/qua
   bounces, biased ray marching at step rate 1.  On the Pareto front; biased ray marching cuts
   the render to about a third at 240×150 with no measurable change of error or cloud
   brightness, and at 960×600 the README command's render stage took 48 s biased vs 65 s null
-  scattering (same machine and load ≈ 3.9): the headless engineer's "~25 s of ~100 s" holds.
+  scattering at load ≈ 3.9, 30 s vs 38 s at load ≈ 1.5: the headless engineer's "~25 s of
+  ~100 s" holds (a quarter of the render).
   "16 spp denoised, 8 bounces" is also on the front and 20 % faster, but its clouds keep
   only ~0.77 of the reference's light (vs ~0.83): grey clouds, the look the preview must not
   misrepresent, so 24 bounces stay.  Step rates 4 and 16 measured no worse here, but the
