@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.requirements.stamp
 NATIVE_SOURCES := $(wildcard kernels/_native/src/*.c kernels/_native/src/*.h) setup.py
 NATIVE_STAMP := kernels/_native/.built.stamp
 
-.PHONY: setup native test test-kernels test-blender extension validate render bench clean
+.PHONY: setup native test test-kernels test-blender extension validate render bench tradeoffs clean
 
 # The environment: idempotent; a no-op (well under a second) when requirements.txt did not change.
 $(STAMP): requirements.txt
@@ -47,6 +47,12 @@ render: setup
 bench: setup
 	$(PY) bench/sky.py
 	$(PY) bench/clouds.py
+
+# Speed against accuracy: rewrites docs/TRADEOFFS.md (+ the measured sky error table) and
+# docs/TRADEOFFS_CYCLES.md.  About 2 + 12 minutes on 2 cores.
+tradeoffs: setup
+	$(PY) bench/tradeoffs.py --write-model
+	$(PY) bench/tradeoffs_cycles.py --doc
 
 clean:
 	rm -rf build dist wheels kernels/_native/*.so $(NATIVE_STAMP)
