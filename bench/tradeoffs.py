@@ -211,6 +211,8 @@ def sky_section(args, context):
     else:
         grid = [(w, s, t) for w in (4, 6, 8, 12, 16, 24, 32, 48, 64) for s in (4, 8, 16, 32, 64, 128)
                 for t in ("coarse", "small", "default", "fine")]
+        # The finest table only where its accuracy can matter (enough wavelengths and steps).
+        grid += [(w, s, "finest") for w in (24, 32, 48, 64) for s in (32, 64, 128)]
     model_rows = []
     started = time.perf_counter()
     for wavelengths, steps, table_name in grid:

@@ -57,6 +57,9 @@ TABLE_SIZES = {
     "small": ((48, 8), 16),
     "default": ((96, 16), 32),
     "fine": ((192, 32), 64),
+    # Twilight's Earth-shadow edge needs it below ~1 % (measured −4°: fine 1.9 %, finest
+    # 0.85 % at 32 wavelengths / 32 steps); about 2–4× the march of "fine".
+    "finest": ((384, 64), 128),
 }
 
 
