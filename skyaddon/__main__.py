@@ -8,17 +8,11 @@ installed extension), then its ``cli.main`` runs, the same code as ``blender -c 
 """
 import sys
 
-from .batch_render import load_extension
+from .batch_render import run_cli
 
 
 def main(argv=None):
-    argv = sys.argv[1:] if argv is None else list(argv)
-    try:
-        root = load_extension()
-    except RuntimeError as exc:
-        print(f"skyaddon: error: {exc}", file=sys.stderr)
-        return 1
-    return root.skyaddon.cli.main(argv)
+    return run_cli(sys.argv[1:] if argv is None else argv)
 
 
 if __name__ == "__main__":

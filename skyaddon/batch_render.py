@@ -107,14 +107,18 @@ def batch_arguments(arguments):
     return [command, *rest]
 
 
-def main(argv=None):
-    arguments = batch_arguments(script_arguments(sys.argv if argv is None else argv))
+def run_cli(arguments):
+    """Load the extension and run its command line; the exit status (1 if it cannot load)."""
     try:
         root = load_extension()
     except RuntimeError as exc:
         print(f"skyaddon: error: {exc}", file=sys.stderr)
         return 1
-    return root.skyaddon.cli.main(arguments)
+    return root.skyaddon.cli.main(list(arguments))
+
+
+def main(argv=None):
+    return run_cli(batch_arguments(script_arguments(sys.argv if argv is None else argv)))
 
 
 if __name__ == "__main__":
