@@ -49,6 +49,9 @@ if REPO not in sys.path:   # a script in bench/, run as `python bench/tradeoffs_
 
 import bpy  # noqa: E402
 
+sys.path.insert(1, os.path.join(REPO, "tests"))  # the tests' Render Result reader, shared
+from addon_helpers import read_render_result  # noqa: E402
+
 DOC_PATH = os.path.join(REPO, "docs", "TRADEOFFS_CYCLES.md")
 IMAGE_DIR = os.path.join(REPO, "docs", "images", "tradeoffs_cycles")
 SKY_TEXTURE_WIDTH = 1024
@@ -78,26 +81,6 @@ def build_default_scene(width, height, out_dir):
     clouds = pipeline.bake_clouds(scene, request, quiet)
     pipeline.setup_render(scene, request, plan, bool(clouds))
     return root, scene, clouds
-
-
-def _read_render(scene, path):
-    """The Render Result as a float32 (H, W, 3) scene-linear array (saved as a 32-bit EXR)."""
-    settings = scene.render.image_settings
-    settings.media_type = "IMAGE"
-    settings.file_format = "OPEN_EXR"
-    settings.color_mode = "RGB"
-    settings.color_depth = "32"
-    settings.exr_codec = "NONE"
-    bpy.data.images["Render Result"].save_render(path, scene=scene)
-    bpy.utils.expose_bundled_modules()
-    import OpenImageIO as oiio
-    image = oiio.ImageInput.open(path)
-    try:
-        pixels = np.asarray(image.read_image("float"), dtype=np.float32)
-    finally:
-        image.close()
-    os.remove(path)
-    return pixels[..., :3]
 
 
 # A setting: name, group, and the Cycles/add-on values it changes from the baseline.  The
@@ -163,7 +146,7 @@ def render_once(scene, scratch):
     start = time.perf_counter()
     bpy.ops.render.render(write_still=False, scene=scene.name)
     seconds = time.perf_counter() - start
-    return _read_render(scene, os.path.join(scratch, "render.exr")), seconds
+    return read_render_result(scene, os.path.join(scratch, "render.exr")), seconds
 
 
 # --- metrics ---------------------------------------------------------------------------------

@@ -84,21 +84,25 @@ def reset_scene():
 
 
 def render_pixels(scene, folder):
-    """Render ``scene`` with Cycles and return its scene-linear RGB as float32 (H, W, 3).
+    """Render ``scene`` with Cycles and return its scene-linear RGB as float32 (H, W, 3)."""
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    return read_render_result(scene, os.path.join(str(folder), "render.exr"))
 
-    The Render Result is saved as an uncompressed 32-bit EXR (Blender cannot hand its
-    pixels to Python in background mode) and read back with the OpenImageIO module that
-    ships with ``bpy``.
+
+def read_render_result(scene, path):
+    """The Render Result as float32 (H, W, 3) scene-linear RGB.
+
+    Saved to ``path`` as an uncompressed 32-bit EXR (Blender cannot hand its pixels to
+    Python in background mode), read back with the OpenImageIO module that ships with
+    ``bpy``, then removed.  Also used by bench/tradeoffs_cycles.py.
     """
     import numpy as np
-    bpy.ops.render.render(write_still=False, scene=scene.name)
     settings = scene.render.image_settings
     settings.media_type = "IMAGE"
     settings.file_format = "OPEN_EXR"
     settings.color_mode = "RGB"
     settings.color_depth = "32"
     settings.exr_codec = "NONE"
-    path = os.path.join(str(folder), "render.exr")
     bpy.data.images["Render Result"].save_render(path, scene=scene)
     bpy.utils.expose_bundled_modules()
     import OpenImageIO as oiio
