@@ -31,7 +31,6 @@ alternating, to give the overhead the goal limits (≤ 15 %).
 """
 import argparse
 import importlib
-import math
 import os
 import sys
 import tempfile
@@ -46,96 +45,22 @@ for path in (REPO, os.path.join(REPO, "tests"), os.path.join(REPO, "bench")):
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="skyaddon-bench-user-"))
 
 import bpy  # noqa: E402
-import mathutils  # noqa: E402
-from addon_helpers import addon_module, enable_addon, read_render_result, reset_scene  # noqa: E402
+import aerial_cards  # noqa: E402  (tests/aerial_cards.py: the card scene the tests use)
+from addon_helpers import addon_module, enable_addon, read_render_result  # noqa: E402
+from aerial_cards import CAMERA, DISTANCES  # noqa: E402
 
 DOC_PATH = os.path.join(REPO, "docs", "TRADEOFFS_CYCLES.md")
 SECTION = "## Aerial perspective"
 WIDTH, HEIGHT, SAMPLES = 160, 100, 16
-CAMERA = np.array([0.0, 0.0, 30.0])
-VIEW_AZIMUTH = 138.0
-DISTANCES = (500.0, 2000.0, 8000.0, 20000.0)
-CARD_ANGLE = 0.07
 
 
 def _log(text):
     print(text, file=sys.stderr, flush=True)
 
 
-def _direction(azimuth_deg, elevation_deg=0.0):
-    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
-    return np.array([math.sin(a) * math.cos(e), math.cos(a) * math.cos(e), math.sin(e)])
-
-
-def card_scene(sun_elevation):
-    scene = reset_scene()
-    settings = scene.skyaddon
-    settings.sun_source = "MANUAL"
-    settings.sun_elevation_deg = sun_elevation
-    settings.sun_azimuth_deg = VIEW_AZIMUTH + 120.0
-    settings.aerosol_density = 1.5
-    settings.texture_size = "EXPLICIT"
-    settings.texture_width = 1024
-    scene.render.engine = "CYCLES"
-    scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
-    cycles = scene.cycles
-    cycles.device, cycles.samples = "CPU", SAMPLES
-    cycles.use_adaptive_sampling = cycles.use_denoising = False
-    cycles.volume_biased, cycles.volume_bounces = True, 0
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    camera.data.clip_end = 1e6
-    camera.matrix_world = mathutils.Matrix.LocRotScale(
-        mathutils.Vector(CAMERA), mathutils.Vector(_direction(VIEW_AZIMUTH, 1.5)).to_track_quat("-Z", "Y"), None)
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    grey = bpy.data.materials.new("Grey")
-    bsdf = grey.node_tree.nodes["Principled BSDF"]
-    bsdf.inputs["Base Color"].default_value = (0.5, 0.5, 0.5, 1.0)
-    bsdf.inputs["Roughness"].default_value = 1.0
-    bsdf.inputs["Specular IOR Level"].default_value = 0.0
-    cards = []
-    for distance, offset in zip(DISTANCES, (-12.0, -4.0, 4.0, 12.0)):
-        towards = _direction(VIEW_AZIMUTH + offset, 1.5)
-        half = CARD_ANGLE * distance / 2
-        mesh = bpy.data.meshes.new("Card")
-        mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)])
-        mesh.materials.append(grey)
-        card = bpy.data.objects.new(f"Card {distance:g}", mesh)
-        card.matrix_world = mathutils.Matrix.LocRotScale(
-            mathutils.Vector(CAMERA + distance * towards), mathutils.Vector(towards).to_track_quat("-Z", "Y"), None)
-        scene.collection.objects.link(card)
-        cards.append((distance, card))
-    addon_module("skyaddon.sky").bake_and_apply_sky(scene)
-    scene.view_settings.view_transform = "Standard"
-    return scene, cards
-
-
-def pixel_rays(scene):
-    camera = scene.camera
-    top_right, bottom_right, bottom_left, top_left = [np.array(camera.matrix_world.to_3x3() @ v)
-                                                      for v in camera.data.view_frame(scene=scene)]
-    u = (np.arange(WIDTH) + 0.5) / WIDTH
-    v = (np.arange(HEIGHT) + 0.5) / HEIGHT
-    top = top_left[None] + (top_right - top_left)[None] * u[:, None]
-    bottom = bottom_left[None] + (bottom_right - bottom_left)[None] * u[:, None]
-    rays = top[None] + (bottom - top)[None] * v[:, None, None]
-    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-
-
 def card_masks(scene, cards):
-    rays = pixel_rays(scene)
-    masks = []
-    for distance, card in cards:
-        normal = np.array(card.matrix_world.to_3x3().col[2])
-        centre = np.array(card.matrix_world.translation)
-        facing = rays @ -normal
-        t = ((centre - CAMERA) @ -normal) / np.maximum(facing, 1e-9)
-        local = CAMERA + t[..., None] * rays - centre
-        axes = np.array(card.matrix_world.to_3x3())
-        size = CARD_ANGLE * distance
-        inside = (np.abs(local @ axes[:, 0]) < 0.35 * size) & (np.abs(local @ axes[:, 1]) < 0.35 * size) & (facing > 0)
-        masks.append((distance, inside, t))
-    return rays, masks
+    rays = aerial_cards.pixel_rays(scene)
+    return rays, [(distance, *aerial_cards.card_pixels(rays, distance, card)) for distance, card in cards]
 
 
 def render(scene, seed, scratch):
@@ -159,7 +84,8 @@ def measure_cards(quick, scratch, with_volume=False):
     if with_volume:
         methods.append("volume")
     for sun_elevation in (30.0, 3.0):
-        scene, cards = card_scene(sun_elevation)
+        scene, _grey, cards = aerial_cards.card_scene(sun_elevation, WIDTH, HEIGHT, SAMPLES, texture_width=1024)
+        scene.cycles.volume_bounces = 0
         rays, masks = card_masks(scene, cards)
         atmosphere, sun, multiple = aerial_scene.scene_atmosphere(scene)
         wavelengths = spectra.default_wavelengths_nm(32)

@@ -109,57 +109,12 @@ def _image(name, pixels, role):
 
 # --- node helpers -----------------------------------------------------------------------------
 
-class _Nodes:
-    def __init__(self, tree):
-        self.tree = tree
-        self.nodes = tree.nodes
-        self.links = tree.links
-
-    def link(self, value, socket):
-        if isinstance(value, (int, float)):
-            socket.default_value = float(value)
-        elif isinstance(value, tuple):
-            socket.default_value = value
-        else:
-            self.links.new(value, socket)
-
-    def math(self, operation, a, b=None, c=None):
-        node = self.nodes.new("ShaderNodeMath")
-        node.operation = operation
-        for index, value in enumerate((a, b, c)):
-            if value is not None:
-                self.link(value, node.inputs[index])
-        return node.outputs[0]
-
-    def vmath(self, operation, a, b=None, scale=None):
-        node = self.nodes.new("ShaderNodeVectorMath")
-        node.operation = operation
-        if a is not None:
-            self.link(a, node.inputs[0])
-        if b is not None:
-            self.link(b, node.inputs[1])
-        if scale is not None:
-            self.link(scale, node.inputs["Scale"])
-        return node.outputs["Value" if operation == "DOT_PRODUCT" else "Vector"]
-
-    def separate(self, vector):
-        node = self.nodes.new("ShaderNodeSeparateXYZ")
-        self.link(vector, node.inputs[0])
-        return node.outputs
-
-    def combine(self, x, y, z=0.0):
-        node = self.nodes.new("ShaderNodeCombineXYZ")
-        for index, value in enumerate((x, y, z)):
-            self.link(value, node.inputs[index])
-        return node.outputs[0]
-
-    def texture(self, image, vector):
-        node = self.nodes.new("ShaderNodeTexImage")
-        node.image = image
-        node.interpolation = "Linear"
-        node.extension = "EXTEND"
-        self.link(vector, node.inputs["Vector"])
-        return node.outputs["Color"]
+def _Nodes(tree):
+    """The add-on's node-graph helper (skyaddon.aerial.nodes.Graph, as loaded with the add-on)
+    with its shader-tree image lookup."""
+    import sys
+    nodes = next(module for name, module in sys.modules.items() if name.endswith(".skyaddon.aerial.nodes"))
+    return nodes.Graph(tree, nodes.shader_texture)
 
 
 def _direction_terms(n, sun_dir):

@@ -10,7 +10,6 @@ of it and its dark side is no darker than that air; AUTO decides from the farthe
 geometry against the tolerance.
 """
 import importlib
-import math
 
 import bpy
 import mathutils
@@ -19,18 +18,10 @@ import pytest
 
 pytestmark = [pytest.mark.blender, pytest.mark.render]
 
-from addon_helpers import addon_module, enable_addon, read_render_result, reset_scene  # noqa: E402
+from addon_helpers import addon_module, enable_addon, read_render_result  # noqa: E402
+from aerial_cards import CAMERA, VIEW_AZIMUTH, card_pixels, card_scene, direction, pixel_rays  # noqa: E402
 
 WIDTH, HEIGHT, SAMPLES = 96, 60, 8
-CAMERA = np.array([0.0, 0.0, 30.0])
-VIEW_AZIMUTH = 138.0
-DISTANCES = (500.0, 2000.0, 8000.0, 20000.0)
-CARD_ANGLE = 0.07          # card edge / distance: about 4° across, ~10 pixels
-
-
-def _direction(azimuth_deg, elevation_deg=0.0):
-    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
-    return np.array([math.sin(a) * math.cos(e), math.cos(a) * math.cos(e), math.sin(e)])
 
 
 def _material_fingerprint(material):
@@ -48,81 +39,10 @@ def _material_fingerprint(material):
     return sorted(nodes), links
 
 
-def _card_scene(root, sun_elevation):
-    scene = reset_scene()
-    settings = scene.skyaddon
-    settings.sun_source = "MANUAL"
-    settings.sun_elevation_deg = sun_elevation
-    settings.sun_azimuth_deg = VIEW_AZIMUTH + 120.0      # from behind the camera, to the right
-    settings.aerosol_density = 1.5
-    settings.texture_size = "EXPLICIT"
-    settings.texture_width = 256
-    scene.render.engine = "CYCLES"
-    scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
-    scene.render.resolution_percentage = 100
-    cycles = scene.cycles
-    cycles.device = "CPU"
-    cycles.samples = SAMPLES
-    cycles.use_adaptive_sampling = False
-    cycles.use_denoising = False
-    cycles.seed = 4
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    camera.data.clip_end = 1e6
-    camera.matrix_world = mathutils.Matrix.LocRotScale(
-        mathutils.Vector(CAMERA), mathutils.Vector(_direction(VIEW_AZIMUTH, 1.5)).to_track_quat("-Z", "Y"), None)
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    grey = bpy.data.materials.new("User Grey")
-    bsdf = grey.node_tree.nodes["Principled BSDF"]
-    bsdf.inputs["Base Color"].default_value = (0.5, 0.5, 0.5, 1.0)
-    bsdf.inputs["Roughness"].default_value = 1.0
-    bsdf.inputs["Specular IOR Level"].default_value = 0.0
-    cards = []
-    for distance, offset in zip(DISTANCES, (-12.0, -4.0, 4.0, 12.0)):
-        towards = _direction(VIEW_AZIMUTH + offset, 1.5)
-        half = CARD_ANGLE * distance / 2
-        mesh = bpy.data.meshes.new("Card")
-        mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)])
-        mesh.materials.append(grey)
-        card = bpy.data.objects.new(f"Card {distance:g} m", mesh)
-        card.matrix_world = mathutils.Matrix.LocRotScale(
-            mathutils.Vector(CAMERA + distance * towards), mathutils.Vector(towards).to_track_quat("-Z", "Y"), None)
-        scene.collection.objects.link(card)
-        cards.append((distance, card))
-    addon_module("skyaddon.sky").bake_and_apply_sky(scene)
-    scene.view_settings.view_transform = "Standard"
-    return scene, grey, cards
-
-
-def _pixel_rays(scene):
-    camera = scene.camera
-    corners = [np.array(camera.matrix_world.to_3x3() @ v) for v in camera.data.view_frame(scene=scene)]
-    top_right, bottom_right, bottom_left, top_left = corners
-    u = (np.arange(WIDTH) + 0.5) / WIDTH
-    v = (np.arange(HEIGHT) + 0.5) / HEIGHT
-    top = top_left[None] + (top_right - top_left)[None] * u[:, None]
-    bottom = bottom_left[None] + (bottom_right - bottom_left)[None] * u[:, None]
-    rays = top[None] + (bottom - top)[None] * v[:, None, None]
-    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-
-
-def _card_pixels(rays, distance, card, margin=0.35):
-    """Mask of the card's inner pixels and each pixel's distance to the card plane."""
-    normal = np.array(card.matrix_world.to_3x3().col[2])             # toward the camera (local +Z)
-    centre = np.array(card.matrix_world.translation)
-    facing = rays @ -normal
-    t = ((centre - CAMERA) @ -normal) / np.maximum(facing, 1e-9)
-    local = CAMERA + t[..., None] * rays - centre
-    axes = np.array(card.matrix_world.to_3x3())
-    size = CARD_ANGLE * distance
-    inside = (np.abs(local @ axes[:, 0]) < margin * size) & (np.abs(local @ axes[:, 1]) < margin * size) & (facing > 0)
-    return inside, t
-
-
 @pytest.fixture(scope="module", params=[30.0, 3.0], ids=["sun 30 deg", "sun 3 deg"])
 def cards(request, tmp_path_factory):
     root = enable_addon()
-    scene, grey, cards = _card_scene(root, request.param)
+    scene, grey, cards = card_scene(request.param, WIDTH, HEIGHT, SAMPLES)
     folder = tmp_path_factory.mktemp("aerial")
     before = _material_fingerprint(grey)
     bpy.ops.render.render(write_still=False, scene=scene.name)
@@ -140,11 +60,11 @@ def test_cards_are_T_times_L_plus_L_in_of_the_kernel_within_three_percent(cards)
     spectra = importlib.import_module(root.__name__ + ".kernels.spectra")
     weights = importlib.import_module(root.__name__ + ".kernels.colour_space").luminance_weights()
     atmosphere, sun, multiple = addon_module("skyaddon.aerial.scene").scene_atmosphere(scene)
-    rays = _pixel_rays(scene)
+    rays = pixel_rays(scene)
     wavelengths = spectra.default_wavelengths_nm(32)
     assert cards["decision"]["enabled"], cards["decision"]
     for distance, card in cards["cards"]:
-        inside, t = _card_pixels(rays, distance, card)
+        inside, t = card_pixels(rays, distance, card)
         assert inside.sum() >= 9, distance
         directions, lengths = rays[inside], t[inside]
         exact = aerial.aerial_perspective(atmosphere, wavelengths, CAMERA, directions, lengths, sun,
@@ -165,10 +85,10 @@ def test_cards_are_T_times_L_plus_L_in_of_the_kernel_within_three_percent(cards)
 
 
 def test_the_sky_around_the_cards_is_left_as_baked(cards):
-    rays = _pixel_rays(cards["scene"])
+    rays = pixel_rays(cards["scene"])
     covered = np.zeros(rays.shape[:2], bool)
     for distance, card in cards["cards"]:
-        covered |= _card_pixels(rays, distance, card, margin=0.65)[0]
+        covered |= card_pixels(rays, distance, card, margin=0.65)[0]
     off, on = cards["off"][~covered], cards["on"][~covered]
     assert np.max(np.abs(on - off)) <= 1e-4 * off.max()
 
@@ -210,10 +130,10 @@ def test_auto_leaves_a_scene_a_few_hundred_metres_deep_without_air(cards):
 
 def test_a_cloud_twenty_km_away_is_hazed_and_its_dark_side_is_not_black(tmp_path):
     root = enable_addon()
-    scene, _grey, cards = _card_scene(root, 10.0)
+    scene, _grey, cards = card_scene(10.0, WIDTH, HEIGHT, SAMPLES)
     for _distance, card in cards:
         bpy.data.objects.remove(card)
-    towards = _direction(VIEW_AZIMUTH, 2.5)
+    towards = direction(VIEW_AZIMUTH, 2.5)
     clouds = addon_module("skyaddon.clouds")
     proxy = clouds.add_cloud(scene, preset="cumulus-humilis", location_m=tuple(CAMERA + 20000.0 * towards),
                              size_m=1600.0, seed=2, voxel_size_m=50.0)
@@ -239,7 +159,7 @@ def test_a_cloud_twenty_km_away_is_hazed_and_its_dark_side_is_not_black(tmp_path
     aerial = importlib.import_module(root.__name__ + ".kernels.sky.aerial")
     spectra = importlib.import_module(root.__name__ + ".kernels.spectra")
     atmosphere, sun, multiple = addon_module("skyaddon.aerial.scene").scene_atmosphere(scene)
-    rays = _pixel_rays(scene)[cloud]
+    rays = pixel_rays(scene)[cloud]
     low, high = np.array(results[0]["bounds_min_m"]), np.array(results[0]["bounds_max_m"])
     with np.errstate(divide="ignore", invalid="ignore"):
         entry = np.nanmax(np.minimum((low - CAMERA) / rays, (high - CAMERA) / rays), axis=1)

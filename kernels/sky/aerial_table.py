@@ -136,35 +136,56 @@ class AerialTable:
         f = np.clip((distances_m - nodes[k]) / (nodes[k + 1] - nodes[k]), 0.0, 1.0)
         return k, f
 
-    def lookup(self, directions, distances_m):
-        """(T_rgb (N, M, 3), L_in_rgb (N, M, 3)) at directions (N, 3) and distances (M,).
-
-        Bilinear in (v, Δφ) — of the optical depth −ln T and of the in-scatter — at the two
-        distance nodes around d, each species times its phase
-        Pₛ(cos γ); between the nodes the homogeneous-shell interpolation: with the node ratio
-        ρ = T_{k+1}/T_k, T(d) = T_k·ρ^f and L(d) = L_k + (L_{k+1} − L_k)·(1 − ρ^f)/(1 − ρ)
-        (→ f as ρ → 1), i.e. the exact slab integral of a shell with constant σ and ε.  This
-        is the arithmetic of skyaddon's compositor; beyond the last node the values are D's.
-        """
+    def lookup_parts(self, directions, distances_m):
+        """(T_rgb (N, M, 3), phase-free in-scatter (N, M, P, 3)) at directions (N, 3) and distances
+        (M,): :meth:`lookup` before each species is multiplied by its phase."""
         views = check_directions(directions, "directions")
         distances = aerial.check_distances(distances_m)
         v, u = direction_coordinates(views, self.sun_dir)
-        cos_gamma = np.clip(views @ self.sun_dir, -1.0, 1.0)
         # Optical depth, not T, is interpolated: it is nearly linear in elevation where T is
         # exponential (far rays near the horizon), which halves the error at equal size.
         transmittance = np.exp(-_bilinear(self.optical_depth_rgb(), v, u))   # (N, K+1, 3)
-        parts = _bilinear(self.parts_rgb, v, u)                        # (N, K+1, P, 3)
-        radiance = parts[:, :, len(self.phases):, :].sum(axis=2)
-        for s, phase in enumerate(self.phases):
-            radiance = radiance + phase(cos_gamma)[:, None, None] * parts[:, :, s, :]
+        parts = _bilinear(self.parts_rgb, v, u)                              # (N, K+1, P, 3)
         k, f = self.node_position(distances)
-        front, back = transmittance[:, k], transmittance[:, k + 1]     # (N, M, 3)
+        front, back = transmittance[:, k], transmittance[:, k + 1]           # (N, M, 3)
         ratio = np.where(front > MIN_TRANSMITTANCE, np.minimum(back / np.maximum(front, MIN_TRANSMITTANCE), 1.0),
                          1.0)
         fraction = f[None, :, None]
         power = ratio ** fraction
         weight = np.where(ratio < 1.0 - 1e-7, (1.0 - power) / np.maximum(1.0 - ratio, 1e-300), fraction)
-        return front * power, radiance[:, k] + (radiance[:, k + 1] - radiance[:, k]) * weight
+        inscatter = parts[:, k] + (parts[:, k + 1] - parts[:, k]) * weight[:, :, None, :]
+        return front * power, inscatter
+
+    def lookup(self, directions, distances_m):
+        """(T_rgb (N, M, 3), L_in_rgb (N, M, 3)) at directions (N, 3) and distances (M,).
+
+        Bilinear in (v, Δφ) — of the optical depth −ln T and of the in-scatter — at the two
+        distance nodes around d, each species times its phase Pₛ(cos γ); between the nodes
+        the homogeneous-shell interpolation: with the node ratio ρ = T_{k+1}/T_k,
+        T(d) = T_k·ρ^f and L(d) = L_k + (L_{k+1} − L_k)·(1 − ρ^f)/(1 − ρ) (→ f as ρ → 1), i.e.
+        the exact slab integral of a shell with constant σ and ε.  This is the arithmetic of
+        skyaddon's compositor; beyond the last node the values are D's.
+        """
+        views = check_directions(directions, "directions")
+        transmittance, parts = self.lookup_parts(views, distances_m)
+        cos_gamma = np.clip(views @ self.sun_dir, -1.0, 1.0)
+        radiance = parts[:, :, len(self.phases):, :].sum(axis=2)
+        for s, phase in enumerate(self.phases):
+            radiance = radiance + phase(cos_gamma)[:, None, None] * parts[:, :, s, :]
+        return transmittance, radiance
+
+    def slice(self, azimuth_rad, samples=128):
+        """The table along one absolute azimuth (rad, atan2(y, x)): T (V, J, 3) and phase-free
+        in-scatter (V, J, P, 3) at the table's latitude rows and J distances D·(j/(J − 1))^p
+        (uniform in the node coordinate), interpolated as :meth:`lookup_parts` does."""
+        rows = self.shape[0]
+        latitude = latitude_of(np.linspace(0.0, 1.0, rows))
+        directions = np.stack([np.cos(latitude) * math.cos(azimuth_rad), np.cos(latitude) * math.sin(azimuth_rad),
+                               np.sin(latitude)], axis=1)
+        exponent = math.log(self.distances_m[1] / self.distances_m[-1]) / math.log(1.0 / self.shape[2]) \
+            if self.shape[2] > 1 else 1.0
+        distances = self.max_distance_m * (np.arange(samples) / (samples - 1)) ** exponent
+        return self.lookup_parts(directions, distances)
 
 
 def _bilinear(array, v, u):

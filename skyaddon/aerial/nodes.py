@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 PHASE_SAMPLES = 721          # phase image resolution in γ (0.25°)
+SLICE_SAMPLES = 128          # distances of a cloud's slice of the table
 WEIGHT_EPSILON = 1e-6
 
 
@@ -54,6 +55,24 @@ def _exponent(table):
     if shells < 2:
         return 1.0
     return float(math.log(nodes[1] / nodes[-1]) / math.log(1.0 / shells))
+
+
+def slice_pixels(table, azimuth_rad, samples=SLICE_SAMPLES):
+    """(H, W, 4) float32 pixels of the table along one azimuth (:meth:`AerialTable.slice`):
+    tile 0 holds τ = −ln T, tile 1 + p part p, each V rows (latitude, bottom-up) × J columns
+    (distance, uniform in the node coordinate (d/D)^(1/p)); and the layout."""
+    transmittance, parts = table.slice(azimuth_rad, samples)
+    rows = transmittance.shape[0]
+    count = parts.shape[2]
+    pixels = np.zeros((rows, (1 + count) * samples, 4), dtype=np.float32)
+    pixels[..., 3] = 1.0
+    pixels[:, :samples, :3] = -np.log(np.maximum(transmittance, 1e-30))
+    for p in range(count):
+        pixels[:, (1 + p) * samples:(2 + p) * samples, :3] = parts[:, :, p]
+    layout = {"rows": rows, "samples": samples, "parts": count, "phases": len(table.phases),
+              "max_distance_m": table.max_distance_m, "exponent": _exponent(table),
+              "sun_dir": [float(c) for c in table.sun_dir], "width": pixels.shape[1], "height": rows}
+    return pixels, layout
 
 
 def phase_pixels(phases):
@@ -174,6 +193,42 @@ def haze(g, position, camera_m, layout, atlas, phase_image, valid=None):
             px = g.math("DIVIDE", g.math("MULTIPLY_ADD", gamma, (PHASE_SAMPLES - 1) / math.pi, 0.5), PHASE_SAMPLES)
             py = (p + 0.5) / layout["phases"]
             phase = g.separate(g.texture(phase_image, g.combine(px, py, 1.0)))[0]
+            part = g.vmath("SCALE", part, scale=phase)
+        inscatter = part if inscatter is None else g.vmath("ADD", inscatter, part)
+    return transmittance, inscatter
+
+
+def haze_along(g, position, camera_m, layout, image, phase_image):
+    """(T_rgb, L_in_rgb) at world ``position`` from one azimuth's slice of the table
+    (:func:`slice_pixels`): 2D lookups in (latitude, distance), the distance interpolated by
+    the image between J = 128 samples of the table's own interpolation.  Cheaper than
+    :func:`haze` (three table lookups, no node search) for a cloud, which spans a few degrees
+    of azimuth, where the air's phase-free light changes by well under 1 %."""
+    relative = g.vmath("SUBTRACT", position, tuple(float(c) for c in camera_m))
+    distance = g.vmath("LENGTH", relative)
+    direction = g.vmath("NORMALIZE", relative)
+    z = g.separate(direction)[2]
+    latitude = g.math("ARCSINE", g.math("MINIMUM", g.math("MAXIMUM", z, -1.0), 1.0))
+    root = g.math("SQRT", g.math("DIVIDE", g.math("ABSOLUTE", latitude), 0.5 * math.pi))
+    v = g.math("MULTIPLY_ADD", g.math("MULTIPLY", g.math("SIGN", latitude), root), 0.5, 0.5)
+    gamma = g.math("ARCCOSINE", g.math("MINIMUM", g.math("MAXIMUM",
+                                                           g.vmath("DOT_PRODUCT", direction, tuple(layout["sun_dir"])),
+                                                           -1.0), 1.0))
+    samples, rows = layout["samples"], layout["rows"]
+    x = g.math("MULTIPLY", g.math("POWER", g.math("MINIMUM", g.math("DIVIDE", distance, layout["max_distance_m"]), 1.0),
+                                  1.0 / layout["exponent"]), samples - 1)
+    y = g.math("DIVIDE", g.math("MULTIPLY_ADD", v, rows - 1, 0.5), layout["height"])
+
+    def tile(column):
+        return g.combine(g.math("DIVIDE", g.math("ADD", x, column * samples + 0.5), layout["width"]), y, 1.0)
+
+    transmittance = g.exp_negative(g.texture(image, tile(0)))
+    inscatter = None
+    for p in range(layout["parts"]):
+        part = g.texture(image, tile(1 + p))
+        if p < layout["phases"]:
+            px = g.math("DIVIDE", g.math("MULTIPLY_ADD", gamma, (PHASE_SAMPLES - 1) / math.pi, 0.5), PHASE_SAMPLES)
+            phase = g.separate(g.texture(phase_image, g.combine(px, (p + 0.5) / layout["phases"], 1.0)))[0]
             part = g.vmath("SCALE", part, scale=phase)
         inscatter = part if inscatter is None else g.vmath("ADD", inscatter, part)
     return transmittance, inscatter

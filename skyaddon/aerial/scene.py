@@ -8,7 +8,9 @@ from the render passes — the surface's world position (Position), the backgrou
 10³⁰ m):  out = Env + T(d)·(Image − Env) + (1 − Mist)·L_in(d), with T and L_in the table's
 lookup at the pixel's direction and distance (:func:`.nodes.haze`).  The sky (Env) is left
 as baked; the add-on's clouds are volumes that write no position: their materials see each
-point through the air in front of it (:mod:`..clouds.materials`), sample by sample.  No
+point through the air in front of it (:mod:`..clouds.materials`), sample by sample, from a
+slice of the table along the cloud's own azimuth (:func:`.nodes.haze_along`, three lookups
+per ray-marching step instead of :func:`.nodes.haze`'s six).  No
 material of the user's is touched.  Limitations: the distance is that of the pixel's first
 sample (Cycles writes Position for sample 0 only), so an anti-aliased silhouette pixel uses
 one depth for both sides; a surface seen through a cloud's edge gets the full haze of its
@@ -46,6 +48,7 @@ DISTANCE_MARGIN = 1.15         # the table reaches this much past the farthest p
 MIN_TABLE_DISTANCE_M = 100.0
 WAVELENGTH_COUNT = 32          # the sky bake's default spectral sampling
 MAX_PASS_THROUGH = 16          # hidden objects a probe ray may pass before it gives up
+CLOUD_VOLUME_ROLE = "cloud_volume"   # the add-on's cloud Volume objects (clouds.materials.VOLUME_ROLE)
 HORIZON_STEPS = (5e-4, 1e-3, 1.5e-3, 2e-3, 3e-3, 5e-3, 1e-2)   # probes below the horizon, in frame heights
 _TABLES = collections.OrderedDict()
 
@@ -250,6 +253,23 @@ def _compositor_group(scene, atlas, phases, layout, camera_m):
     return group
 
 
+def _cloud_slices(scene, table, camera_m):
+    """A slice of the table along each cloud volume's azimuth (its box centre as seen from the
+    camera), as an image named on the volume object; returns the slices' layout."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    layout = None
+    for obj in scene.objects:
+        if obj.type != "VOLUME" or obj.get(properties.ROLE_KEY) != CLOUD_VOLUME_ROLE:
+            continue
+        evaluated = obj.evaluated_get(depsgraph)
+        corners = np.array([evaluated.matrix_world @ _vector(c) for c in evaluated.bound_box])
+        centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0)) - np.asarray(camera_m)
+        pixels, layout = nodes.slice_pixels(table, math.atan2(centre[1], centre[0]))
+        image = state.owned_image(state.SLICE_ROLE, f"Aerial Perspective {obj.name}", pixels, owner=obj.name)
+        obj[state.SLICE_KEY] = image.name
+    return layout
+
+
 def _summary(decision):
     if not decision["enabled"]:
         return f"Off: {decision['reason']}"
@@ -275,18 +295,18 @@ def apply_aerial_perspective(scene, mode=None):
         phases = state.owned_image(state.PHASE_ROLE, "Aerial Perspective Phases", nodes.phase_pixels(table.phases))
         camera = camera_position(scene)
         render_setup.apply_compositing(scene, lambda: _compositor_group(scene, atlas, phases, layout, camera))
-        state.store(scene, layout, camera)
+        slice_layout = _cloud_slices(scene, table, camera)
+        state.store(scene, layout, camera, slice_layout)
         decision["table"] = {"rows": layout["rows"], "columns": layout["columns"], "shells": layout["shells"],
                              "max_distance_m": layout["max_distance_m"],
                              "multiple_scattering": table.multiple_scattering}
     else:
-        state.clear(scene)
         if _own_group(scene):
             render_setup.apply_compositing(scene, None)
+        state.clear(scene)
     from ..clouds import apply_cloud_render_settings
-    decision["clouds_hazed"] = apply_cloud_render_settings(scene) if decision["enabled"] else 0
-    if not decision["enabled"]:
-        apply_cloud_render_settings(scene)
+    rebuilt = apply_cloud_render_settings(scene)
+    decision["clouds_hazed"] = rebuilt if decision["enabled"] else 0
     decision["seconds"] = time.perf_counter() - started
     scene.skyaddon.aerial_state = _summary(decision)
     return decision

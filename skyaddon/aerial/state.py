@@ -2,7 +2,8 @@
 layout, recorded on the scene so that every cloud material rebuilt later (Bake Clouds,
 Setup Render, the emissive switch) gets the same haze (:func:`cloud_haze`).
 
-Images and the compositor group are the add-on's data-blocks, recognised by their role
+Each cloud gets its own slice of the table along its azimuth (an image named on the cloud's
+Volume object, ``SLICE_KEY``).  Images and the compositor group are the add-on's data-blocks, recognised by their role
 (``properties.ROLE_KEY``), never by name.
 """
 import json
@@ -16,19 +17,24 @@ STATE_KEY = "skyaddon_aerial"
 ATLAS_ROLE = "aerial_table"
 PHASE_ROLE = "aerial_phases"
 GROUP_ROLE = "aerial_compositor"
+SLICE_ROLE = "aerial_cloud_slice"
+SLICE_KEY = "skyaddon_aerial_slice"      # on a cloud volume object: the name of its slice image
 
 
-def owned_image(role, name, pixels):
+def owned_image(role, name, pixels, owner=None):
     """The add-on's float, non-colour image of ``role`` holding ``pixels`` (H, W, 4, row 0 at
     the bottom), created or resized as needed and packed into the file."""
     height, width = pixels.shape[:2]
-    image = properties.find_role(bpy.data.images, role)
+    image = next((i for i in bpy.data.images if i.get(properties.ROLE_KEY) == role
+                  and (owner is None or i.get("skyaddon_owner") == owner)), None)
     if image is not None and tuple(image.size) != (width, height):
         bpy.data.images.remove(image)
         image = None
     if image is None:
         image = bpy.data.images.new(name, width, height, alpha=True, float_buffer=True, is_data=True)
         image[properties.ROLE_KEY] = role
+        if owner is not None:
+            image["skyaddon_owner"] = owner
     image.colorspace_settings.name = "Non-Color"
     image.pixels.foreach_set(np.ascontiguousarray(pixels, dtype=np.float32).ravel())
     image.update()
@@ -36,28 +42,44 @@ def owned_image(role, name, pixels):
     return image
 
 
-def store(scene, layout, camera_m):
-    """Record that ``scene`` has aerial perspective with this lookup ``layout`` and camera."""
-    scene[STATE_KEY] = json.dumps({"layout": layout, "camera_m": [float(c) for c in camera_m]})
+def store(scene, layout, camera_m, slice_layout):
+    """Record that ``scene`` has aerial perspective with these lookup layouts and camera."""
+    scene[STATE_KEY] = json.dumps({"layout": layout, "slice_layout": slice_layout,
+                                   "camera_m": [float(c) for c in camera_m]})
 
 
 def clear(scene):
+    """Forget the scene's aerial perspective and remove the add-on's table images and
+    compositor group once nothing uses them (a user's data-blocks are never touched)."""
     if STATE_KEY in scene:
         del scene[STATE_KEY]
+    for obj in scene.objects:
+        if SLICE_KEY in obj:
+            del obj[SLICE_KEY]
+    group = properties.find_role(bpy.data.node_groups, GROUP_ROLE)
+    if group is not None and group.users == 0:
+        bpy.data.node_groups.remove(group)
+    for image in [i for i in bpy.data.images if i.get(properties.ROLE_KEY) in (ATLAS_ROLE, PHASE_ROLE, SLICE_ROLE)]:
+        if image.users == 0:
+            bpy.data.images.remove(image)
 
 
-def cloud_haze(scene):
-    """What a cloud material needs to be seen through the air ({layout, camera_m, atlas,
-    phases}), or None when the scene has no aerial perspective (or its images are gone)."""
+def cloud_haze(scene, volume_object):
+    """What the material of the cloud ``volume_object`` needs to be seen through the air
+    ({layout, camera_m, slice, phases}: the table along the cloud's azimuth), or None when the
+    scene has no aerial perspective, or this cloud no slice yet (a plain material until the
+    next Setup Render)."""
     text = scene.get(STATE_KEY) if scene is not None else None
-    if not text:
+    name = volume_object.get(SLICE_KEY) if volume_object is not None else None
+    if not text or not name:
         return None
-    atlas = properties.find_role(bpy.data.images, ATLAS_ROLE)
+    image = bpy.data.images.get(name)
     phases = properties.find_role(bpy.data.images, PHASE_ROLE)
-    if atlas is None or phases is None:
+    if image is None or image.get(properties.ROLE_KEY) != SLICE_ROLE or phases is None:
         return None
     try:
         data = json.loads(text)
-        return {"layout": data["layout"], "camera_m": tuple(data["camera_m"]), "atlas": atlas, "phases": phases}
+        return {"layout": data["slice_layout"], "camera_m": tuple(data["camera_m"]), "slice": image,
+                "phases": phases}
     except (ValueError, KeyError, TypeError):
         return None

@@ -113,7 +113,7 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
             volume.materials.append(material)
         sun_rgb, sky_y = _sky_lighting(scene)
         _build_material(material, description.medium, settings.cloud_phase,
-                        settings.emissive_preview, sun_rgb, sky_y, cloud_haze(scene))
+                        settings.emissive_preview, sun_rgb, sky_y, cloud_haze(scene, obj))
         proxy.hide_render = True
         cloud.baked_hash = description_hash(description, cloud, voxel_size_m)
         cloud.baked_path = result.path

@@ -164,9 +164,9 @@ def _add(tree, a, b):
 def _build_material(material, medium, phase, emissive, sun_rgb=(0, 0, 0), sky_y=0.0, haze=None):
     """(Re)build a cloud material's node tree; see the module docstring for the physics.
 
-    ``haze``: the scene's aerial perspective (:func:`..aerial.cloud_haze`), or None.  With it,
+    ``haze``: the cloud's aerial perspective (:func:`..aerial.cloud_haze`), or None.  With it,
     camera rays see the cloud through the air in front of each of its points (the haze of
-    :mod:`..aerial.nodes` at the point) and every other ray the plain cloud: a Mix Shader on
+    :func:`..aerial.nodes.haze_along` at the point) and every other ray the plain cloud: a Mix Shader on
     Is Camera Ray, so lighting paths never evaluate the lookups.
     """
     tree = material.node_tree
@@ -185,8 +185,8 @@ def _build_material(material, medium, phase, emissive, sun_rgb=(0, 0, 0), sky_y=
                                       None, None)
         graph = aerial_nodes.Graph(tree, aerial_nodes.shader_texture)
         position = tree.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
-        transmittance, inscatter = aerial_nodes.haze(graph, position, haze["camera_m"], haze["layout"],
-                                                     haze["atlas"], haze["phases"])
+        transmittance, inscatter = aerial_nodes.haze_along(graph, position, haze["camera_m"], haze["layout"],
+                                                           haze["slice"], haze["phases"])
         hazed = _coefficients_shader(tree, density.outputs["Fac"], medium, phase, emissive, sun_rgb, sky_y,
                                      transmittance, inscatter)
         light_path = tree.nodes.new("ShaderNodeLightPath")
@@ -217,7 +217,6 @@ def apply_cloud_render_settings(scene, *, volume_clipping=None, emissive=None):
         emissive = bool(getattr(getattr(scene, "skyaddon", None), "emissive_preview", False))
     sun_rgb, sky_y = _sky_lighting(scene) if emissive else ((0, 0, 0), 0.0)
     phase = scene.skyaddon.cloud_phase if hasattr(scene, "skyaddon") else "MIE"
-    haze = cloud_haze(scene)
     count = 0
     for obj in scene.objects:
         if obj.type != "VOLUME" or obj.get(properties.ROLE_KEY) != VOLUME_ROLE:
@@ -226,6 +225,6 @@ def apply_cloud_render_settings(scene, *, volume_clipping=None, emissive=None):
             obj.data.render.clipping = volume_clipping
         material = obj.active_material
         if material is not None and material.get(properties.ROLE_KEY) == MATERIAL_ROLE:
-            _build_material(material, _medium_of(obj), phase, emissive, sun_rgb, sky_y, haze)
+            _build_material(material, _medium_of(obj), phase, emissive, sun_rgb, sky_y, cloud_haze(scene, obj))
         count += 1
     return count
