@@ -12,7 +12,8 @@ from .add_cloud import SKYADDON_OT_add_cloud
 from .bake_clouds import SKYADDON_OT_bake_clouds
 from .bake_sky import SKYADDON_OT_bake_sky
 from .bake_time_lapse import SKYADDON_OT_bake_time_lapse
+from .cloud_field import SKYADDON_OT_add_cloud_field, SKYADDON_OT_make_field_cloud_editable
 from .setup_render import SKYADDON_OT_setup_render
 
-CLASSES = (SKYADDON_OT_bake_sky, SKYADDON_OT_bake_time_lapse, SKYADDON_OT_add_cloud, SKYADDON_OT_bake_clouds,
-           SKYADDON_OT_setup_render)
+CLASSES = (SKYADDON_OT_bake_sky, SKYADDON_OT_bake_time_lapse, SKYADDON_OT_add_cloud, SKYADDON_OT_add_cloud_field,
+           SKYADDON_OT_make_field_cloud_editable, SKYADDON_OT_bake_clouds, SKYADDON_OT_setup_render)

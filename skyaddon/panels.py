@@ -169,9 +169,52 @@ def draw_clouds(layout, context):
         else:
             box.prop(cloud, "voxel_size_m")
         box.prop(cloud, "density_scale")
+    draw_fields(layout, context)
     row = layout.row()
-    row.enabled = bool(proxies)
+    row.enabled = bool(proxies) or bool(clouds.cloud_fields(scene))
     row.operator("skyaddon.bake_clouds", icon="OUTLINER_OB_VOLUME")
+
+
+def draw_fields(layout, context):
+    """The Cloud Fields part of the Clouds section: Add Cloud Field, each field's status and
+    last bake, and the active field's settings with Make Editable."""
+    scene = context.scene
+    layout.separator()
+    layout.label(text="Cloud Fields", icon="OUTLINER_OB_POINTCLOUD")
+    layout.operator("skyaddon.add_cloud_field", icon="ADD")
+    fields = clouds.cloud_fields(scene)
+    if not fields:
+        layout.label(text="No fields: select a plane or an empty for the region, or add a 20 km one")
+    active = context.active_object
+    for field in fields:
+        box = layout.box()
+        row = box.row()
+        row.label(text=field.name, icon="EMPTY_DATA" if field.type == "EMPTY" else "MESH_PLANE")
+        _status(row, clouds.field_status(field, scene))
+        try:
+            spec = clouds.field_spec(field)
+            box.label(text=f"{spec.region_size_m[0] / 1000:.1f} × {spec.region_size_m[1] / 1000:.1f} km",
+                      icon="INFO")
+        except ValueError as exc:
+            box.label(text=str(exc), icon="ERROR")
+        report = next((r for r in clouds.field_reports(scene) if r["field"] == field.name), None)
+        if report is not None:
+            box.label(text=f"{report['baked'] + report['reused']} clouds baked, {report['skipped_outside_view']} "
+                           f"out of view, {report['skipped_beyond_far']} too far", icon="OUTLINER_OB_VOLUME")
+            if report["memory_message"]:
+                box.label(text=report["memory_message"], icon="ERROR")
+        if field != active:
+            continue
+        settings = field.skyaddon_field
+        for name in ("cloud_type", "coverage", "second_type", "second_weight", "size_min_m", "size_max_m",
+                     "size_exponent", "spacing", "clustering", "shear_tilt_deg", "shear_azimuth_deg",
+                     "base_altitude_m", "seed", "voxel_size_auto"):
+            if name == "second_weight" and not settings.second_type:
+                continue
+            box.prop(settings, name)
+        if not settings.voxel_size_auto:
+            box.prop(settings, "voxel_size_m")
+        box.operator("skyaddon.make_field_cloud_editable", icon="META_BALL")
 
 
 def draw_render(layout, context):

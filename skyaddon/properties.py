@@ -1,4 +1,5 @@
-"""The add-on's settings, saved in the .blend: ``scene.skyaddon`` and ``object.skyaddon_cloud``.
+"""The add-on's settings, saved in the .blend: ``scene.skyaddon``, ``object.skyaddon_cloud``
+and ``object.skyaddon_field``.
 
 Everything the bakes read lives here, so a saved file re-bakes to the same result.
 Units are in the names (``_m`` metres, ``_deg`` degrees, ``_um`` micrometres).  Preset
@@ -260,15 +261,85 @@ class SkyAddonCloudSettings(bpy.types.PropertyGroup):
                                options={"HIDDEN"})
 
 
-CLASSES = (SkyAddonSceneSettings, SkyAddonCloudSettings)
+def _cloud_type_names(_self, _context, edit_text):
+    from ..kernels.clouds import cloud_types
+    return [name for name in cloud_types.type_names() if edit_text.lower() in name.lower()]
+
+
+class SkyAddonFieldSettings(bpy.types.PropertyGroup):
+    """A cloud field on the object that gives its region (``object.skyaddon_field``): an
+    empty (its display size × scale) or a mesh such as a plane (its world bounds in x, y).
+    The field stays parametric: Bake Clouds regenerates it from these settings and bakes
+    only the clouds that changed (``kernels.clouds.population``)."""
+
+    is_field: BoolProperty(name="Is Cloud Field", default=False,
+                           description="This object is the region of a skyaddon cloud field")
+    cloud_type: StringProperty(
+        name="Type", default=ranges.DEFAULT_FIELD_TYPE, search=_cloud_type_names,
+        description="Cloud type of the field (cumulus picks humilis, mediocris or congestus "
+                    "by size; kernels/clouds/cloud_types.py)")
+    second_type: StringProperty(
+        name="Second Type", default="", search=_cloud_type_names,
+        description="Optional second type of the mix (another layer: altocumulus, cirrus)")
+    second_weight: FloatProperty(
+        name="Weight", default=0.5, min=0.0, max=10.0,
+        description="Share of the coverage of the second type relative to the first (1)")
+    coverage: FloatProperty(
+        name="Coverage", default=ranges.DEFAULT_FIELD_COVERAGE, min=0.0, max=1.0, subtype="FACTOR",
+        description="Fraction of the region covered by cloud seen from below")
+    size_min_m: FloatProperty(
+        name="Smallest", default=0.0, min=0.0, max=50000.0, unit="LENGTH",
+        description="Smallest cloud size (square root of its area seen from below); 0 = the type's default")
+    size_max_m: FloatProperty(
+        name="Largest", default=0.0, min=0.0, max=50000.0, unit="LENGTH",
+        description="Largest cloud size; 0 = the type's default")
+    size_exponent: FloatProperty(
+        name="Size Exponent", default=1.7, min=0.5, max=4.0,
+        description="b of the size distribution n(l) ∝ l^-b (1.7 for shallow cumulus, Neggers et al. 2003)")
+    spacing: FloatProperty(
+        name="Spacing", default=1.0, min=0.5, max=10.0,
+        description="Exclusion radius over footprint radius: 1 = clouds may touch, never overlap")
+    clustering: FloatProperty(
+        name="Clustering", default=0.0, min=0.0, max=1.0, subtype="FACTOR",
+        description="0 = clouds spread uniformly, 1 = gathered in clusters")
+    shear_tilt_deg: FloatProperty(
+        name="Shear Tilt", default=0.0, min=0.0, max=60.0,
+        description="Tilt of the clouds with height (wind shear) in degrees")
+    shear_azimuth_deg: FloatProperty(
+        name="Shear Direction", default=90.0, min=0.0, max=360.0,
+        description="Compass direction the cloud tops lean to (and cirrus fibres lie along), "
+                    "clockwise from north")
+    base_altitude_m: FloatProperty(
+        name="Cloud Base", default=0.0, min=0.0, max=20000.0, unit="LENGTH",
+        description="Base of the first type's clouds in metres; 0 = the type's typical base")
+    seed: IntProperty(name="Seed", default=0, min=ranges.SEED[0], max=ranges.SEED[1],
+                      description="Seed of the field: positions, sizes and every cloud's noise")
+    voxel_size_auto: BoolProperty(
+        name="Auto Voxel Size", default=True,
+        description="Each cloud's voxels about one pixel at its nearest point; clouds outside "
+                    "the camera's view are left out")
+    voxel_size_m: FloatProperty(name="Voxel Size", default=40.0, min=ranges.VOXEL_SIZE_M[0],
+                                max=ranges.VOXEL_SIZE_M[1], unit="LENGTH",
+                                description="Voxel size of every cloud (used unless Auto Voxel Size is on)")
+    editable_clouds: StringProperty(
+        name="Made Editable", default="", options={"HIDDEN"},
+        description="Clouds of the field turned into metaball proxies (comma separated); "
+                    "the field no longer bakes them")
+    baked_hash: StringProperty(name="Baked Hash", default="", options={"HIDDEN"})
+    baked_index: StringProperty(name="Baked Index", default="", subtype="FILE_PATH", options={"HIDDEN"})
+
+
+CLASSES = (SkyAddonSceneSettings, SkyAddonCloudSettings, SkyAddonFieldSettings)
 
 
 def register_properties():
     bpy.types.Scene.skyaddon = PointerProperty(type=SkyAddonSceneSettings)
     bpy.types.Object.skyaddon_cloud = PointerProperty(type=SkyAddonCloudSettings)
+    bpy.types.Object.skyaddon_field = PointerProperty(type=SkyAddonFieldSettings)
 
 
 def unregister_properties():
+    del bpy.types.Object.skyaddon_field
     del bpy.types.Object.skyaddon_cloud
     del bpy.types.Scene.skyaddon
 

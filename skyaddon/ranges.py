@@ -39,6 +39,11 @@ scene a few hundred metres deep): on earth-clear it switches on beyond about 580
 air, with the default scene's 1.5× aerosol beyond about 410 m (tests/test_aerial_blender.py
 checks 300 m off and 20 km on)."""
 
+DEFAULT_FIELD_TYPE = "cumulus"
+DEFAULT_FIELD_COVERAGE = 0.3
+DEFAULT_FIELD_SIZE_M = 20000.0
+"""A new cloud field's region edge (m) when no plane or empty gives one."""
+
 RANGES = {
     "sun_elevation_deg": SUN_ELEVATION_DEG,
     "voxel_size_m": VOXEL_SIZE_M,

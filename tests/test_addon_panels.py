@@ -113,8 +113,8 @@ def test_panels_live_in_the_sky_tab_and_world_properties():
 def test_default_state_names_only_real_properties_and_operators(scene):
     records = _draw_all(bpy.context)
     operators = {op for r in records.values() for op in r["operators"]}
-    assert operators == {"skyaddon.bake_sky", "skyaddon.add_cloud", "skyaddon.bake_clouds",
-                         "skyaddon.setup_render"}
+    assert operators == {"skyaddon.bake_sky", "skyaddon.add_cloud", "skyaddon.add_cloud_field",
+                         "skyaddon.bake_clouds", "skyaddon.setup_render"}
     props = {p for r in records.values() for _, p in r["props"]}
     for name in ("sky_model", "atmosphere_preset", "air_density", "aerosol_density",
                  "ozone_density", "ground_albedo", "altitude_m", "sun_elevation_deg",

@@ -214,8 +214,8 @@ def test_clustering_raises_the_dispersion_of_counts():
 
 def test_a_cloud_too_wide_for_the_region_is_refused():
     with pytest.raises(ValueError, match="^size_max_m: "):
-        generate_field(FieldSpec(region_size_m=(2000.0, 2000.0), coverage=0.6, size_min_m=1500.0,
-                                 size_max_m=1800.0))
+        generate_field(FieldSpec(region_size_m=(2000.0, 2000.0), coverage=0.6, size_min_m=1900.0,
+                                 size_max_m=2000.0))
 
 
 def test_an_unreachable_coverage_is_refused_with_what_was_reached():

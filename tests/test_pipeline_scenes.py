@@ -5,6 +5,7 @@ in the west and 3–5 clouds in view, buildings stay inside their blocks (so the
 stay free), heights respect the spec's range, box faces point outward, and every bad
 field is refused with its name.
 """
+import re
 import math
 
 import numpy as np
@@ -31,8 +32,34 @@ def _angle_between_deg(a, b):
 def test_every_builtin_scene_parses(name):
     spec = scene_spec.load_scene_spec(name)
     assert spec.name == name
-    assert 3 <= len(spec.clouds) <= 5
+    # Placed clouds (the default scenes) or a cloud field (the field scenes), not both.
+    assert 3 <= len(spec.clouds) <= 5 or (len(spec.fields) == 1 and not spec.clouds)
     assert spec.city.height_max_m > spec.city.height_min_m
+
+
+def test_field_scenes_hold_their_types():
+    # The scenes of README's cloud field images, each with the types its name promises.
+    expected = {"cumulus-field-afternoon": {"cumulus"}, "stratocumulus-sunset": {"stratocumulus"},
+                "cirrus-and-cumulus": {"cirrus", "cumulus"}}
+    for name, types in expected.items():
+        spec = scene_spec.load_scene_spec(name)
+        assert {t for t, _ in spec.fields[0].types} == types
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda d: d["fields"][0].update(coverage=1.5), "fields[0].coverage"),
+    (lambda d: d["fields"][0].update(region_size_m=[0.0, 1000.0]), "fields[0].region_size_m"),
+    (lambda d: d["fields"][0].update(size_min_m=900.0, size_max_m=400.0), "fields[0].size_min_m"),
+    (lambda d: d["fields"][0]["types"].update(nimbus=1.0), "fields[0].types"),
+    (lambda d: d["fields"][0].update(colour="grey"), "fields[0].colour"),
+])
+def test_bad_field_entries_are_refused_by_name(mutate, field):
+    import tomllib
+    with open(scene_spec.PRESET_DIR + "/cumulus-field-afternoon.toml", "rb") as handle:
+        data = tomllib.load(handle)
+    mutate(data)
+    with pytest.raises(scene_spec.SceneSpecError, match=rf"^cumulus-field-afternoon\.toml: {re.escape(field)}"):
+        scene_spec.parse_scene_spec(data, label="cumulus-field-afternoon.toml")
 
 
 def test_builtin_scenes_are_the_three_of_the_issue():

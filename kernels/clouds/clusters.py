@@ -38,7 +38,6 @@ import numpy as np
 from .. import limits
 from . import cloud_types, columns, noise
 from .description import CloudDescription, description_from_dict
-from .elements import MetaElement
 from .presets import load_cloud_preset as _load_cloud_preset
 
 CALIBRATION_VOXELS_ACROSS = 48
@@ -141,9 +140,7 @@ def sheared(description: CloudDescription, base_z_m: float, shear_xy) -> CloudDe
     for e in description.elements:
         x, y, z = e.center_m
         dz = z - base_z_m
-        moved.append(MetaElement(e.kind, (x + shear_xy[0] * dz, y + shear_xy[1] * dz, z), e.radius_m,
-                                 rotation_wxyz=e.rotation_wxyz, size_m=e.size_m, stiffness=e.stiffness,
-                                 negative=e.negative))
+        moved.append(e.moved((x + shear_xy[0] * dz, y + shear_xy[1] * dz, z)))
     return dataclasses.replace(description, elements=tuple(moved))
 
 
@@ -288,6 +285,13 @@ def measured_cluster(name, size, spec, calibrations, seed, label):
     extent = max(math.hypot(x, y) + calibrations[sp].radius * w for sp, _, x, y, w, _ in parts)
     smallest = min(w for _, _, _, _, w, _ in parts)
     thin = kind.optical_depth_range[1] < THIN_OPTICAL_DEPTH
+    if len(parts) == 1 and not thin:
+        # A lone cloud of an optically thick type covers κ·width² = size² by its type's
+        # calibration, and its footprint radius is the calibrated one: nothing to measure.
+        # The part was drawn at the main cloud's share of the size: scale it to the whole.
+        species, l_main, _, _, width, _ = parts[0]
+        scale = size / l_main
+        return described, scale, calibrations[species].radius * width * scale, parts, None
     voxel = max(2.0 * extent / (3 * CLUSTER_VOXELS_ACROSS),
                 min(2.0 * extent / CLUSTER_VOXELS_ACROSS, smallest / CLUSTER_VOXELS_PER_PART))
     if thin:   # fine fibres: their own width decides

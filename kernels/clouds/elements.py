@@ -230,6 +230,30 @@ class MetaElement:
             return 0.0
         return self.radius_m * math.sqrt(1.0 - (threshold / self.stiffness) ** (1.0 / 3.0))
 
+    @classmethod
+    def _derived(cls, kind, center, radius, quat, size, stiffness, negative) -> "MetaElement":
+        """An element computed from a validated one by finite arithmetic (a placement or a
+        shear): only what arithmetic can break is checked (finiteness and the coordinate
+        bound), which makes placing the tens of thousands of elements of a field cheap."""
+        values = (*center, radius, *size)
+        if not all(math.isfinite(v) and abs(v) <= MAX_ABS_COORDINATE_M for v in values) or radius <= 0.0:
+            return cls(kind, center, radius, rotation_wxyz=quat, size_m=size, stiffness=stiffness,
+                       negative=negative)   # the full validation, with its error message
+        # Normalised exactly as __init__ does, so a file written and read back is identical.
+        array = np.asarray(quat, dtype=np.float64)
+        quat = tuple(float(x) for x in array / float(np.linalg.norm(array)))
+        element = object.__new__(cls)
+        for name, value in (("kind", kind), ("center_m", tuple(center)), ("radius_m", float(radius)),
+                            ("rotation_wxyz", quat), ("size_m", tuple(size)), ("stiffness", stiffness),
+                            ("negative", negative), ("_matrix", quaternion_to_matrix(quat))):
+            object.__setattr__(element, name, value)
+        return element
+
+    def moved(self, center_m) -> "MetaElement":
+        """This element with its centre at ``center_m`` (metres)."""
+        return MetaElement._derived(self.kind, tuple(float(v) for v in center_m), self.radius_m, self.rotation_wxyz,
+                                    self.size_m, self.stiffness, self.negative)
+
     def transformed(self, scale: float, rotation_z_rad: float, translation_m) -> "MetaElement":
         """This element scaled about the origin, rotated about +Z, then translated.  Lengths
         (centre, radius, CAPSULE/PLANE/CUBE sizes) scale; ELLIPSOID stretch factors do not."""
@@ -239,8 +263,8 @@ class MetaElement:
         half = 0.5 * rotation_z_rad
         quat = quaternion_multiply((math.cos(half), 0.0, 0.0, math.sin(half)), self.rotation_wxyz)
         size = self.size_m if self.kind == "ELLIPSOID" else tuple(x * scale for x in self.size_m)
-        return MetaElement(self.kind, center, self.radius_m * scale, rotation_wxyz=quat,
-                           size_m=size, stiffness=self.stiffness, negative=self.negative)
+        return MetaElement._derived(self.kind, tuple(float(v) for v in center), self.radius_m * scale, quat, size,
+                                    self.stiffness, self.negative)
 
     def to_dict(self) -> dict:
         """Plain, JSON-ready form (used for the content hash and TOML files)."""

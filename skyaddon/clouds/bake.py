@@ -21,6 +21,7 @@ from ...kernels import artefacts, common
 from ...kernels.clouds import vdb_io
 from .. import paths, properties, scene_fit
 from ..aerial.state import cloud_haze
+from .fields import bake_and_apply_fields, cloud_fields
 from .materials import MATERIAL_ROLE, VOLUME_ROLE, _build_material, _sky_lighting
 from .proxies import _clouds_collection, _update_matrices, cloud_description, cloud_proxies
 
@@ -64,7 +65,8 @@ def _volume_object(proxy, scene):
 
 
 def bake_and_apply_clouds(context_or_scene, progress=None):
-    """Bake every cloud proxy of the scene and create/update its Volume object.
+    """Bake every cloud proxy of the scene and create/update its Volume object, then every
+    cloud field (:func:`.fields.bake_and_apply_fields`).
 
     ``progress(fraction, message)`` covers all clouds together.  Returns one dict per
     cloud: names, VDB path, content hash, whether the cache was reused, voxel counts,
@@ -135,7 +137,15 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
             "bake_seconds": float(result.seconds),
             "seconds": time.perf_counter() - t0,
         })
-    if progress is not None and proxies:
+    fields = cloud_fields(scene)
+    if fields:
+        share = len(proxies) / (len(proxies) + len(fields))
+
+        def field_progress(fraction, message):
+            if progress is not None:
+                progress(share + (1.0 - share) * fraction, message)
+        results.extend(bake_and_apply_fields(context_or_scene, progress=field_progress))
+    if progress is not None and (proxies or fields):
         progress(1.0, "clouds baked")
     return results
 

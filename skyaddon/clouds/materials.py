@@ -9,7 +9,9 @@ With σt(x) the grid value in m⁻¹ and ϖ the single-scattering albedo:
 * "HG": a Principled Volume with Density 1, Color = ϖ, Absorption Color black, which
   makes σt equal the grid value (Cycles' Principled Volume closure: σs = Density·Color,
   σa = Density·(1 − Color)·(1 − Absorption Color); Blender source,
-  intern/cycles/kernel/svm/closure.h) and a Henyey–Greenstein lobe g.
+  intern/cycles/kernel/svm/closure.h) and a Henyey–Greenstein lobe g.  A medium whose
+  ``phase_function`` is "hg" (ice: cirrus, g = 0.75, kernels/clouds/cloud_types.py) always
+  gets this one, whatever the scene's phase setting.
 
 The emissive fast preview, a self-lit approximation, adds volume emission
 ε = ϖ·σt·k·(E_sun·c_sun/(4π) + L̄_sky), the in-scattered radiance of the unshadowed sun
@@ -178,6 +180,8 @@ def _build_material(material, medium, phase, emissive, sun_rgb=(0, 0, 0), sky_y=
     density.attribute_type = "GEOMETRY"
     density.attribute_name = DENSITY_GRID
     density.location = (-600, 0)
+    if medium.phase_function == "hg":
+        phase = "HG"   # ice crystals are not Mie droplets: their own Henyey–Greenstein g
     if haze is None:
         shader = _cloud_shader(tree, density.outputs["Fac"], medium, phase, emissive, sun_rgb, sky_y)
     else:

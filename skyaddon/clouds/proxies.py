@@ -3,6 +3,7 @@ world space as the kernels' :class:`~kernels.clouds.MetaElement` (metres).
 
 * :func:`add_cloud` lays a cloud preset's elements out as a Metaball object in the
   "Clouds" collection, its origin at the centre of the cloud base (the presets' origin);
+  :func:`add_cloud_from_description` does the same for given elements (a field's cloud);
 * :func:`cloud_proxies`, :func:`world_elements`, :func:`cloud_description` read them back.
 """
 import dataclasses
@@ -71,7 +72,28 @@ def add_cloud(context_or_scene, preset=properties.DEFAULT_CLOUD_PRESET,
     location = mathutils.Vector(location_m)
     description = cloud_kernel.load_cloud_preset(preset).placed(center_m=tuple(location),
                                                           size_m=size_m)
+    return _proxy(context_or_scene, scene, description, preset, location, size_m, seed, voxel_size_m,
+                  auto_voxels, name)
 
+
+def add_cloud_from_description(context_or_scene, description, *, preset, location_m, size_m, seed,
+                               name="Cloud"):
+    """A cloud proxy holding ``description``'s world-space elements (a cloud of a field made
+    editable): an ordinary proxy of ``preset`` (its noise and medium then come from the
+    preset at ``size_m``, as for Add Cloud) whose origin is ``location_m``, the centre of the
+    cloud's base; the scene's voxel settings."""
+    scene, settings = properties.scene_settings(context_or_scene)
+    if preset not in cloud_kernel.list_cloud_presets():
+        raise ValueError(f"preset: unknown cloud preset {preset!r}")
+    size_m = common.number(size_m, "size_m", 0.0, low_open=True)
+    seed = ranges.check("seed", seed)
+    voxel_size_m = ranges.check("voxel_size_m", settings.cloud_voxel_size_m)
+    return _proxy(context_or_scene, scene, description, preset, mathutils.Vector(location_m), size_m, seed,
+                  voxel_size_m, settings.cloud_voxel_size_auto, name)
+
+
+def _proxy(context_or_scene, scene, description, preset, location, size_m, seed, voxel_size_m, auto_voxels, name):
+    """The metaball object of ``description`` (world elements), origin at ``location``."""
     name = _unique_family_name(name)
     mball = bpy.data.metaballs.new(name)
     # Tessellate coarsely: the metaball is only a proxy, Cycles renders the baked volume.

@@ -27,12 +27,14 @@ def build_scene(spec, scene, *, with_clouds=True):
     buildings = _build_buildings(spec, layout, collection)
     camera = _build_camera(spec, scene)
     clouds = _build_clouds(spec, scene) if with_clouds else []
+    fields = _build_fields(spec, scene) if with_clouds else []
     return {
         "buildings": layout.building_count,
         "tallest_building_m": float(layout.heights_m.max()) if layout.building_count else 0.0,
         "city_extent_m": [float(v) for v in layout.extent_m],
         "camera": camera.name,
         "clouds": [obj.name for obj in clouds],
+        "cloud_fields": [obj.name for obj in fields],
         "building_object": buildings.name,
         "city_bounds_m": world_bounds(buildings),
     }
@@ -193,6 +195,28 @@ def _build_clouds(spec, scene):
         obj.skyaddon_cloud.voxel_size_auto = not explicit
         clouds.append(obj)
     return clouds
+
+
+def _build_fields(spec, scene):
+    """Each ``[[fields]]`` entry: an empty spanning its region, made a cloud field."""
+    from ..clouds import add_cloud_field
+    fields = []
+    for number, entry in enumerate(spec.fields):
+        region = bpy.data.objects.new(f"Cloud Field {number + 1:02d}", None)
+        region.empty_display_type = "CUBE"
+        region.empty_display_size = 0.5
+        region.location = (*entry.region_center_m, 0.0)
+        region.scale = (entry.region_size_m[0], entry.region_size_m[1], 100.0)
+        scene.collection.objects.link(region)
+        second = entry.types[1] if len(entry.types) > 1 else ("", 0.5)
+        fields.append(add_cloud_field(
+            scene, region_object=region, cloud_type=entry.types[0][0], second_type=second[0],
+            second_weight=second[1] / entry.types[0][1], coverage=entry.coverage, size_min_m=entry.size_min_m,
+            size_max_m=entry.size_max_m, size_exponent=entry.size_exponent, spacing=entry.spacing,
+            clustering=entry.clustering, shear_tilt_deg=entry.shear_tilt_deg,
+            shear_azimuth_deg=entry.shear_azimuth_deg, base_altitude_m=entry.base_altitude_m, seed=entry.seed,
+            voxel_size_auto=not entry.voxel_size_m > 0, voxel_size_m=entry.voxel_size_m or 40.0))
+    return fields
 
 
 # --- materials ----------------------------------------------------------------------------

@@ -73,6 +73,26 @@ class CloudSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class FieldEntry:
+    """A cloud field of a scene (``[[fields]]``): the settings of an ``object.skyaddon_field``
+    on an empty spanning the region; 0 for a size, base or voxel size means the default."""
+    types: tuple                          # ((type name, weight), ...), one or two
+    coverage: float
+    region_size_m: tuple
+    region_center_m: tuple = (0.0, 0.0)
+    size_min_m: float = 0.0
+    size_max_m: float = 0.0
+    size_exponent: float = 1.7
+    spacing: float = 1.0
+    clustering: float = 0.0
+    shear_tilt_deg: float = 0.0
+    shear_azimuth_deg: float = 90.0
+    base_altitude_m: float = 0.0          # of the first type
+    seed: int = 0
+    voxel_size_m: float = 0.0             # 0 = about one pixel per voxel (auto)
+
+
+@dataclasses.dataclass(frozen=True)
 class SceneSpec:
     name: str
     description: str
@@ -81,6 +101,7 @@ class SceneSpec:
     camera: CameraSpec
     clouds: tuple
     source_path: str = ""
+    fields: tuple = ()
 
     def with_sun(self, elevation_deg=None, azimuth_deg=None):
         """A copy with the sun moved (``None`` keeps a value)."""
@@ -93,7 +114,7 @@ class SceneSpec:
         return dataclasses.replace(self, sky=sky)
 
     def without_clouds(self):
-        return dataclasses.replace(self, clouds=())
+        return dataclasses.replace(self, clouds=(), fields=())
 
     def to_dict(self):
         """JSON-serialisable form (what the pipeline writes into its report)."""
@@ -270,6 +291,46 @@ def parse_scene_spec(data, *, label="scene", source_path="", default_name=""):
             voxel_size_m=cloud_t.number("voxel_size_m", 0.0, low=0.0),
         ))
         cloud_t.finish()
+    fields = _fields(root, data, label)
     root.finish()
     return SceneSpec(name=name, description=description, sky=sky, city=city, camera=camera,
-                     clouds=tuple(clouds), source_path=source_path)
+                     clouds=tuple(clouds), source_path=source_path, fields=fields)
+
+
+def _fields(root, data, label):
+    """``[[fields]]``: each validated by the kernel's FieldSpec (one validation), errors
+    prefixed with the file and ``fields[i]``."""
+    from ...kernels.clouds.population import FieldSpec
+    root.used.add("fields")
+    entries = data.get("fields", [])
+    if not isinstance(entries, list):
+        _fail(label, "fields", "expected an array of tables ([[fields]])")
+    fields = []
+    for index, entry in enumerate(entries):
+        t = _Table(entry, f"fields[{index}].", label)
+        types_t = t.table("types")
+        types = tuple((name, types_t.number(name, 1.0, low=0.0, low_open=True)) for name in list(types_t.data))
+        types_t.finish()
+        if not 1 <= len(types) <= 2:
+            _fail(label, t.field("types"), f"expected one or two cloud types, got {len(types)}")
+        field = FieldEntry(
+            types=types, coverage=t.number("coverage", 0.3),
+            region_size_m=t.vector("region_size_m", None, 2), region_center_m=t.vector("region_center_m", (0.0, 0.0), 2),
+            size_min_m=t.number("size_min_m", 0.0, low=0.0), size_max_m=t.number("size_max_m", 0.0, low=0.0),
+            size_exponent=t.number("size_exponent", 1.7), spacing=t.number("spacing", 1.0),
+            clustering=t.number("clustering", 0.0), shear_tilt_deg=t.number("shear_tilt_deg", 0.0),
+            shear_azimuth_deg=t.number("shear_azimuth_deg", 90.0), base_altitude_m=t.number("base_altitude_m", 0.0,
+                                                                                          low=0.0),
+            seed=t.integer("seed", 0, low=0), voxel_size_m=t.number("voxel_size_m", 0.0, low=0.0))
+        t.finish()
+        try:
+            FieldSpec(region_size_m=field.region_size_m, region_center_m=field.region_center_m, types=field.types,
+                      coverage=field.coverage, size_min_m=field.size_min_m or None,
+                      size_max_m=field.size_max_m or None, size_exponent=field.size_exponent,
+                      spacing=field.spacing, clustering=field.clustering, shear_tilt_deg=field.shear_tilt_deg,
+                      shear_azimuth_deg=field.shear_azimuth_deg, seed=field.seed,
+                      base_altitudes_m=((types[0][0], field.base_altitude_m),) if field.base_altitude_m else ())
+        except ValueError as exc:
+            raise SceneSpecError(f"{label}: fields[{index}].{exc}") from None
+        fields.append(field)
+    return tuple(fields)

@@ -1,0 +1,342 @@
+"""Cloud fields in Blender: a region object (an empty or a plane) whose ``skyaddon_field``
+settings generate a population of clouds (``kernels.clouds.population``), baked for the
+scene's camera (``kernels.clouds.field_bake``) into Volume objects.
+
+* :func:`add_cloud_field` tags a selected empty or mesh as a field's region, or adds an
+  empty of the default region size at the 3D cursor;
+* :func:`bake_and_apply_fields` (called by Bake Clouds and the pipeline) regenerates each
+  field from its settings, bakes the clouds the camera sees at about one voxel per pixel
+  (or an explicit voxel size), each cached by content hash in ``cache_dir("clouds")`` so a
+  re-bake touches only the clouds that changed, and creates or updates one Volume object
+  per cloud in the field's collection (the faster of per-cloud and merged grids, measured in
+  docs/BENCHMARKS.md, "Cloud fields"), with one material per medium (ice gets its own
+  Henyey–Greenstein phase, :mod:`.materials`); Volume objects of clouds no longer baked are
+  removed;
+* :func:`make_editable` turns one cloud of a field into an ordinary metaball proxy (as Add
+  Cloud places), which the field then leaves out.
+
+The region is the object's world-space box in x and y (an empty: its display size times its
+scale; a mesh: its vertices); the clouds' altitudes come from their types.
+"""
+import hashlib
+import json
+import math
+import os
+import time
+
+import bpy
+import mathutils
+
+from ...kernels import clouds as cloud_kernel
+from ...kernels import common
+from ...kernels.clouds import CloudMedium, cloud_types, field_bake, population
+from ...kernels.clouds.visibility import PinholeCamera
+from .. import convert, paths, properties, ranges
+from .materials import MATERIAL_ROLE, _build_material, _sky_lighting
+from .proxies import _clouds_collection, _update_matrices, add_cloud_from_description
+
+FIELD_VOLUME_ROLE = "field_volume"
+FIELD_COLLECTION_ROLE = "field_clouds"
+BAKE_MODE = "per-cloud"
+"""One Volume object per cloud: measured faster to render than merged grids
+(bench/cloud_field.py; docs/BENCHMARKS.md, "Cloud fields")."""
+
+_GENERATED = {}
+"""Generated fields by the JSON of their spec (generation takes seconds; panels redraw)."""
+
+
+def cloud_fields(scene):
+    """The scene's field region objects, by name."""
+    return sorted((obj for obj in scene.objects if obj.skyaddon_field.is_field), key=lambda obj: obj.name)
+
+
+def field_region(obj):
+    """((centre x, y), (width, depth)) in metres of a field's region object."""
+    matrix = obj.matrix_world
+    if obj.type == "EMPTY":
+        half = obj.empty_display_size
+        corners = [matrix @ mathutils.Vector((sx * half, sy * half, 0.0)) for sx in (-1, 1) for sy in (-1, 1)]
+    elif obj.type == "MESH" and len(obj.data.vertices):
+        corners = [matrix @ v.co for v in obj.data.vertices]
+    else:
+        raise ValueError(f"region: {obj.name!r} must be an empty or a mesh with vertices, not {obj.type}")
+    xs = [c.x for c in corners]
+    ys = [c.y for c in corners]
+    return ((0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))), (max(xs) - min(xs), max(ys) - min(ys)))
+
+
+def field_spec(obj):
+    """The kernel FieldSpec of a region object (its settings and its box); errors name the field."""
+    settings = obj.skyaddon_field
+    center, size = field_region(obj)
+    types = [(settings.cloud_type, 1.0)]
+    if settings.second_type:
+        types.append((settings.second_type, settings.second_weight))
+    altitudes = ((settings.cloud_type, settings.base_altitude_m),) if settings.base_altitude_m > 0.0 else ()
+    return population.FieldSpec(
+        region_size_m=size, region_center_m=center, types=tuple(types), coverage=settings.coverage,
+        size_min_m=settings.size_min_m or None, size_max_m=settings.size_max_m or None,
+        size_exponent=settings.size_exponent, spacing=settings.spacing, clustering=settings.clustering,
+        shear_tilt_deg=settings.shear_tilt_deg, shear_azimuth_deg=settings.shear_azimuth_deg,
+        base_altitudes_m=altitudes, seed=settings.seed)
+
+
+def generated_field(obj, progress=None):
+    """The field of a region object (generated once per spec and process), less the clouds
+    made editable."""
+    spec = field_spec(obj)
+    key = json.dumps(spec.to_dict(), sort_keys=True)
+    if key not in _GENERATED:
+        if progress is not None:
+            progress(0.0, f"{obj.name}: generating the field")
+        _GENERATED.clear()   # one field at a time is plenty; no unbounded cache
+        _GENERATED[key] = population.generate_field(spec)
+    field = _GENERATED[key]
+    editable = _editable(obj)
+    if editable:
+        field = population.CloudField(spec=field.spec, summary=field.summary,
+                                      clouds=tuple(c for c in field.clouds if c.name not in editable))
+    return field
+
+
+def _editable(obj):
+    return {name for name in obj.skyaddon_field.editable_clouds.split(",") if name}
+
+
+def add_cloud_field(context_or_scene, region_object=None, **settings):
+    """Make ``region_object`` (an empty or a mesh) a cloud field, or add an empty of
+    :data:`ranges.DEFAULT_FIELD_SIZE_M` at the 3D cursor when it is None.  ``settings``
+    are ``skyaddon_field`` properties.  The spec is validated before anything changes."""
+    scene, _ = properties.scene_settings(context_or_scene)
+    created = region_object is None
+    if created:
+        region_object = bpy.data.objects.new("Cloud Field", None)
+        # A unit cube scaled to the region (Blender caps an empty's display size at 1000).
+        region_object.empty_display_type = "CUBE"
+        region_object.empty_display_size = 0.5
+        region_object.location = (scene.cursor.location.x, scene.cursor.location.y, 0.0)
+        region_object.scale = (ranges.DEFAULT_FIELD_SIZE_M, ranges.DEFAULT_FIELD_SIZE_M, 100.0)
+        _clouds_collection(scene).objects.link(region_object)
+    elif region_object.type not in ("EMPTY", "MESH"):
+        raise ValueError(f"region: {region_object.name!r} must be an empty or a plane, not {region_object.type}")
+    field = region_object.skyaddon_field
+    previous = {key: getattr(field, key) for key in (*settings, "is_field")}
+    try:
+        for key, value in settings.items():
+            setattr(field, key, value)
+        field.is_field = True
+        _update_matrices(context_or_scene, scene)
+        field_spec(region_object)
+    except (ValueError, TypeError, AttributeError):
+        if created:
+            bpy.data.objects.remove(region_object)
+        else:
+            for key, value in previous.items():
+                setattr(field, key, value)
+        raise
+    region_object.hide_render = True
+    return region_object
+
+
+def scene_camera(scene):
+    """The scene camera as a kernel PinholeCamera (render size and clip end), or None when it
+    is not a perspective camera."""
+    fov = convert.horizontal_fov_rad(scene)
+    if fov is None:
+        return None
+    matrix = scene.camera.matrix_world
+    eye = matrix.translation
+    forward = (matrix.to_3x3() @ mathutils.Vector((0.0, 0.0, -1.0))).normalized()
+    render = scene.render
+    width = convert.render_width_px(scene)
+    height = max(1, int(render.resolution_y * render.resolution_percentage // 100))
+    return PinholeCamera.look_at(tuple(eye), tuple(eye + forward * 1000.0), fov, (width, height),
+                                 far_m=float(scene.camera.data.clip_end))
+
+
+def _field_collection(scene, field_obj):
+    parent = _clouds_collection(scene)
+    for child in parent.children:
+        if child.get(properties.ROLE_KEY) == FIELD_COLLECTION_ROLE and child.get("skyaddon_field") == field_obj.name:
+            return child
+    collection = bpy.data.collections.new(f"{field_obj.name} Clouds")
+    collection[properties.ROLE_KEY] = FIELD_COLLECTION_ROLE
+    collection["skyaddon_field"] = field_obj.name
+    parent.children.link(collection)
+    return collection
+
+
+def _material_for(medium, settings, scene, materials):
+    key = json.dumps(medium.to_dict(), sort_keys=True)
+    if key not in materials:
+        found = None
+        for material in bpy.data.materials:
+            if material.get(properties.ROLE_KEY) == MATERIAL_ROLE and material.get("skyaddon_medium") == key:
+                found = material
+                break
+        if found is None:
+            found = bpy.data.materials.new("Field Cloud")
+            found[properties.ROLE_KEY] = MATERIAL_ROLE
+            found["skyaddon_medium"] = key
+        sun_rgb, sky_y = _sky_lighting(scene)
+        _build_material(found, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y)
+        materials[key] = found
+    return materials[key]
+
+
+def _field_hash(spec, editable, plan):
+    payload = {"spec": spec.to_dict(), "editable": sorted(editable),
+               "voxels": [[p.cloud.name, p.status, p.voxel_size_m] for p in plan.clouds]}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode("utf-8")).hexdigest()[:16]
+
+
+def _plan(obj, scene, field):
+    settings = obj.skyaddon_field
+    camera = scene_camera(scene)
+    voxel = None if (settings.voxel_size_auto and camera is not None) else settings.voxel_size_m
+    return field_bake.plan_field_bake(field, voxel_size_m=voxel, camera=camera,
+                                      memory_budget_bytes=common.memory_limit_bytes())
+
+
+def bake_and_apply_fields(context_or_scene, progress=None):
+    """Bake every cloud field of the scene (module docstring); returns one dict per baked
+    cloud, like :func:`.bake.bake_and_apply_clouds`, plus a ``field`` key."""
+    scene, settings = properties.scene_settings(context_or_scene)
+    _update_matrices(context_or_scene, scene)
+    fields = cloud_fields(scene)
+    results = []
+    materials = {}
+    for number, obj in enumerate(fields):
+        started = time.perf_counter()
+
+        def field_progress(fraction, message, _n=number, _name=obj.name):
+            if progress is not None:
+                progress((_n + max(0.0, min(1.0, fraction))) / len(fields), f"{_name}: {message}")
+
+        field = generated_field(obj, field_progress)
+        plan = _plan(obj, scene, field)
+        digest = hashlib.sha256(json.dumps(field.spec.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        out_dir = os.path.join(paths.cache_dir("fields"), digest)
+        index = field_bake.bake_field(field, out_dir, plan, mode=BAKE_MODE, cache_dir=paths.cache_dir("clouds"),
+                                      progress=field_progress)
+        collection = _field_collection(scene, obj)
+        existing = {o.get("skyaddon_volume_key"): o for o in list(collection.objects)
+                    if o.get(properties.ROLE_KEY) == FIELD_VOLUME_ROLE}
+        kept = set()
+        entries = {e["name"]: e for e in index["clouds"]}
+        for volume_entry in index["volumes"]:
+            key = ",".join(volume_entry["clouds"])
+            kept.add(key)
+            target = existing.get(key)
+            if target is None:
+                data = bpy.data.volumes.new(f"{obj.name} {key}")
+                target = bpy.data.objects.new(f"{obj.name} {key}", data)
+                target[properties.ROLE_KEY] = FIELD_VOLUME_ROLE
+                target["skyaddon_volume_key"] = key
+                target["skyaddon_field"] = obj.name
+                collection.objects.link(target)
+            data = target.data
+            if bpy.path.abspath(data.filepath) != volume_entry["path"]:
+                data.filepath = volume_entry["path"]
+            data.render.space = "WORLD"
+            data.render.precision = "FULL"
+            target.matrix_world = mathutils.Matrix.Identity(4)
+            medium = CloudMedium(**volume_entry["medium"])
+            target["skyaddon_medium"] = json.dumps(medium.to_dict())
+            material = _material_for(medium, settings, scene, materials)
+            if data.materials and data.materials[0] is not material:
+                data.materials.clear()
+            if not data.materials:
+                data.materials.append(material)
+        for key, stale in existing.items():
+            if key not in kept:
+                _remove_volume(stale)
+        obj.skyaddon_field.baked_hash = _field_hash(field.spec, _editable(obj), plan)
+        obj.skyaddon_field.baked_index = os.path.join(out_dir, "index.json")
+        report = index["report"]
+        for entry in entries.values():
+            results.append({
+                "cloud": entry["name"], "field": obj.name, "volume_object": f"{obj.name} {entry['name']}",
+                "path": entry["path"], "content_hash": entry["content_hash"], "reused_cache": entry["reused"],
+                "voxel_count": 0, "active_voxel_count": entry["active_voxels"],
+                "bounds_min_m": entry["bounds_min_m"], "bounds_max_m": entry["bounds_max_m"],
+                "voxel_size_m": entry["voxel_size_m"], "voxel_size_auto": bool(obj.skyaddon_field.voxel_size_auto),
+                "file_bytes": entry["file_bytes"],
+                "bake_seconds": entry["seconds"], "seconds": entry["seconds"]})
+        results_field = {"field": obj.name, "clouds_in_field": report["clouds_in_field"],
+                         "skipped_outside_view": report["skipped_outside_view"],
+                         "skipped_beyond_far": report["skipped_beyond_far"], "baked": report["baked"],
+                         "reused": report["reused"], "memory_message": report["memory_message"],
+                         "seconds": time.perf_counter() - started}
+        obj["skyaddon_field_report"] = json.dumps(results_field)
+    _remove_orphan_field_volumes(scene, fields)
+    if progress is not None and fields:
+        progress(1.0, "fields baked")
+    return results
+
+
+def field_reports(scene):
+    """The last bake's summary of every field (counts skipped outside the view or far)."""
+    return [json.loads(obj["skyaddon_field_report"]) for obj in cloud_fields(scene) if "skyaddon_field_report" in obj]
+
+
+def _remove_volume(obj):
+    data = obj.data
+    bpy.data.objects.remove(obj)
+    if data is not None and data.users == 0:
+        bpy.data.volumes.remove(data)
+
+
+def _remove_orphan_field_volumes(scene, fields):
+    """Field volumes whose field object is gone (deleted, or no longer a field)."""
+    names = {f.name for f in fields}
+    for obj in list(scene.objects):
+        if obj.get(properties.ROLE_KEY) == FIELD_VOLUME_ROLE and obj.get("skyaddon_field") not in names:
+            _remove_volume(obj)
+
+
+def field_status(obj, scene):
+    """'NOT_BAKED', 'MISSING_FILE', 'OUT_OF_DATE' or 'BAKED' for a field (panel)."""
+    settings = obj.skyaddon_field
+    if not settings.baked_hash:
+        return "NOT_BAKED"
+    if not os.path.isfile(settings.baked_index):
+        return "MISSING_FILE"
+    try:
+        field = generated_field(obj)
+        current = _field_hash(field.spec, _editable(obj), _plan(obj, scene, field))
+    except (ValueError, MemoryError):
+        return "OUT_OF_DATE"
+    return "BAKED" if current == settings.baked_hash else "OUT_OF_DATE"
+
+
+def make_editable(context_or_scene, field_obj, cloud_name="", near_m=None):
+    """Turn one cloud of ``field_obj`` into a metaball proxy (Add Cloud's kind) and leave it
+    out of the field: ``cloud_name``, or the cloud whose base centre is nearest ``near_m``
+    (x, y) when it is empty.  Returns the proxy."""
+    scene, settings = properties.scene_settings(context_or_scene)
+    field = generated_field(field_obj)
+    if not field.clouds:
+        raise ValueError(f"field: {field_obj.name!r} has no clouds left")
+    if cloud_name:
+        chosen = [c for c in field.clouds if c.name == cloud_name]
+        if not chosen:
+            raise ValueError(f"cloud: {field_obj.name!r} has no cloud {cloud_name!r}")
+        cloud = chosen[0]
+    else:
+        x, y = near_m if near_m is not None else (0.0, 0.0)
+        cloud = min(field.clouds, key=lambda c: math.hypot(c.base_center_m[0] - x, c.base_center_m[1] - y))
+    kind = cloud_types.TYPES[cloud.type]
+    proxy = add_cloud_from_description(context_or_scene, cloud.description, preset=kind.preset,
+                                       location_m=cloud.base_center_m, size_m=cloud.width_m, seed=cloud.seed,
+                                       name=f"{field_obj.name} {cloud.name}")
+    preset_sigma = cloud_kernel.load_cloud_preset(kind.preset).medium.sigma_t_max_per_m
+    if preset_sigma > 0.0:
+        proxy.skyaddon_cloud.density_scale = cloud.description.medium.sigma_t_max_per_m / preset_sigma
+    editable = _editable(field_obj) | {cloud.name}
+    field_obj.skyaddon_field.editable_clouds = ",".join(sorted(editable))
+    collection = _field_collection(scene, field_obj)
+    for obj in list(collection.objects):
+        if obj.get("skyaddon_volume_key") == cloud.name:
+            _remove_volume(obj)
+    return proxy
