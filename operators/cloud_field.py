@@ -1,9 +1,9 @@
 """Add Cloud Field and Make Editable: a population of clouds over a region, and one of its
 clouds turned into an ordinary metaball proxy."""
 import bpy
-from bpy.props import StringProperty
+from bpy.props import FloatProperty, IntProperty, StringProperty
 
-from ..skyaddon import clouds
+from ..skyaddon import clouds, ranges
 from ._common import report_failure
 
 
@@ -14,7 +14,24 @@ class SKYADDON_OT_add_cloud_field(bpy.types.Operator):
     bl_label = "Add Cloud Field"
     bl_options = {"REGISTER", "UNDO"}
 
+    # No hard limits here: a value out of range is refused with its name by the field's own
+    # check (Blender would clamp it silently).  Sizes 0 = the type's default.
     cloud_type: StringProperty(name="Type", default="", description="Cloud type; empty = cumulus")
+    second_type: StringProperty(name="Second Type", default="",
+                                description="Optional second type of the mix (altocumulus, cirrus, ...)")
+    second_weight: FloatProperty(name="Weight", default=0.5, soft_min=0.0, soft_max=10.0,
+                                 description="Coverage share of the second type relative to the first (1)")
+    coverage: FloatProperty(name="Coverage", default=ranges.DEFAULT_FIELD_COVERAGE, soft_min=0.0, soft_max=1.0,
+                            description="Fraction of the region covered by cloud seen from below")
+    size_min_m: FloatProperty(name="Smallest", default=0.0, soft_min=0.0, unit="LENGTH",
+                              description="Smallest cloud size in metres; 0 = the type's default")
+    size_max_m: FloatProperty(name="Largest", default=0.0, soft_min=0.0, unit="LENGTH",
+                              description="Largest cloud size in metres; 0 = the type's default")
+    shear_tilt_deg: FloatProperty(name="Shear Tilt", default=0.0, soft_min=0.0, soft_max=60.0,
+                                  description="Tilt of the clouds with height (wind shear) in degrees")
+    shear_azimuth_deg: FloatProperty(name="Shear Direction", default=90.0, soft_min=0.0, soft_max=360.0,
+                                     description="Direction the tops lean to, clockwise from north, degrees")
+    seed: IntProperty(name="Seed", default=0, description="Seed of the field")
 
     @classmethod
     def poll(cls, context):
@@ -24,7 +41,10 @@ class SKYADDON_OT_add_cloud_field(bpy.types.Operator):
         active = context.active_object
         region = active if (active is not None and active.select_get() and active.type in ("EMPTY", "MESH")
                             and not active.skyaddon_field.is_field) else None
-        settings = {"cloud_type": self.cloud_type} if self.cloud_type else {}
+        settings = {key: getattr(self, key) for key in ("second_type", "second_weight", "coverage", "size_min_m",
+                                                        "size_max_m", "shear_tilt_deg", "shear_azimuth_deg", "seed")}
+        if self.cloud_type:
+            settings["cloud_type"] = self.cloud_type
         try:
             obj = clouds.add_cloud_field(context, region_object=region, **settings)
             spec = clouds.field_spec(obj)

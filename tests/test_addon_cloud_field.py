@@ -77,6 +77,32 @@ def test_bad_field_settings_fail_with_the_field_named_and_change_nothing():
     assert clouds.cloud_fields(scene) == []
 
 
+@pytest.mark.parametrize("settings, size, field", [
+    (dict(coverage=1.5), (3000.0, 3000.0), "coverage"),
+    (dict(), (0.0, 3000.0), "region_size_m"),
+    (dict(size_min_m=900.0, size_max_m=400.0), (3000.0, 3000.0), "size_min_m"),
+])
+def test_the_three_bad_inputs_get_one_error_naming_the_field(settings, size, field):
+    # Coverage 1.5, a region of zero size, min size > max size: through the add-on's function
+    # and through the operator, one error that names the setting, and nothing is changed
+    # (Blender would have clamped the coverage to 1 silently).
+    scene = reset_scene()
+    clouds = addon_module("skyaddon.clouds")
+    plane = _plane(*size)
+    with pytest.raises(ValueError, match=f"^{field}: "):
+        clouds.add_cloud_field(scene, region_object=plane, **settings)
+    assert not plane.skyaddon_field.is_field and plane.skyaddon_field.coverage == pytest.approx(0.3)
+    bpy.context.view_layer.objects.active = plane
+    plane.select_set(True)
+    # bpy.ops raises an operator's one ERROR report as a RuntimeError in scripts.
+    with pytest.raises(RuntimeError) as failure:
+        bpy.ops.skyaddon.add_cloud_field(**settings)
+    errors = [line for line in str(failure.value).splitlines() if "failed:" in line]
+    assert len(errors) == 1 and f"Add Cloud Field failed: {field}: " in errors[0], str(failure.value)
+    assert clouds.cloud_fields(scene) == [] and not plane.skyaddon_field.is_field
+    assert [o for o in scene.objects if o.type == "EMPTY"] == []
+
+
 def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_path):
     scene = reset_scene()
     clouds = addon_module("skyaddon.clouds")

@@ -38,7 +38,7 @@ from typing import Optional
 
 import numpy as np
 
-from .. import KERNEL_VERSION, common
+from .. import KERNEL_VERSION, artefacts, common
 from ..openvdb_module import get_openvdb
 from . import vdb_io
 from .bake import bake_cloud
@@ -207,7 +207,9 @@ def _merge_group(paths, voxel, out_path, metadata):
         merged.copyToArray(existing, ijk=ijk)
         merged.copyFromArray(values + existing, ijk=ijk, tolerance=0.0)
     vdb_io.set_metadata(merged, metadata)
-    return vdb_io.write_atomic(out_path, [merged]), int(merged.activeVoxelCount())
+    written = vdb_io.write_atomic(out_path, [merged])
+    artefacts.record(out_path)   # after the file: a kill in between leaves no checksum, so no reuse
+    return written, int(merged.activeVoxelCount())
 
 
 def bake_field(field, out_dir: str, plan: FieldBakePlan, *, mode: str = "per-cloud", threads: int = 2,
@@ -259,7 +261,8 @@ def bake_field(field, out_dir: str, plan: FieldBakePlan, *, mode: str = "per-clo
         entries.append({
             "name": p.cloud.name, "type": p.cloud.type, "file": os.path.relpath(r.path, out_dir),
             "path": r.path,
-            "content_hash": r.content_hash, "reused": bool(r.reused_cache), "voxel_size_m": p.voxel_size_m,
+            "content_hash": r.content_hash, "reused": bool(r.reused_cache), "cache_note": r.cache_note,
+            "voxel_size_m": p.voxel_size_m,
             "distance_m": p.distance_m, "active_voxels": int(r.active_voxel_count),
             "file_bytes": int(r.file_bytes), "seconds": float(r.seconds),
             "bounds_min_m": None if r.bounds_min_m is None else [float(v) for v in r.bounds_min_m],
@@ -281,8 +284,8 @@ def bake_field(field, out_dir: str, plan: FieldBakePlan, *, mode: str = "per-clo
             name = f"merged-{index:02d}.vdb"
             path = os.path.join(out_dir, name)
             digest = _group_digest(hashes, voxel)
-            try:
-                reuse = os.path.isfile(path) and vdb_io.read_metadata(path).get("content_hash") == digest
+            try:   # verified (size + SHA-256) before its metadata is trusted
+                reuse = artefacts.verify(path) is None and vdb_io.read_metadata(path).get("content_hash") == digest
             except Exception:   # unreadable: merge again
                 reuse = False
             medium = dict(json.loads(medium_key))

@@ -10,11 +10,11 @@ from .bake import (bake_and_apply_clouds, cloud_status, description_hash, effect
                    remove_orphan_volumes)
 from .fields import (add_cloud_field, bake_and_apply_fields, cloud_fields, field_reports, field_spec, field_status,
                      make_editable)
-from .materials import EMISSIVE_SCALE, apply_cloud_render_settings
+from .materials import EMISSIVE_SCALE, FIELD_VOLUME_ROLE, apply_cloud_render_settings
 from .proxies import add_cloud, add_cloud_from_description, cloud_description, cloud_proxies, element_to_world, \
     world_elements
 
-__all__ = ["EMISSIVE_SCALE", "add_cloud", "add_cloud_field", "add_cloud_from_description",
+__all__ = ["EMISSIVE_SCALE", "FIELD_VOLUME_ROLE", "add_cloud", "add_cloud_field", "add_cloud_from_description",
            "apply_cloud_render_settings", "bake_and_apply_clouds", "bake_and_apply_fields", "cloud_description",
            "cloud_fields", "cloud_proxies", "cloud_status", "description_hash", "element_to_world",
            "effective_voxel_size_m", "field_reports", "field_spec", "field_status", "make_editable",

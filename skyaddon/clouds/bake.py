@@ -18,10 +18,10 @@ import mathutils
 
 from ...kernels import clouds as cloud_kernel
 from ...kernels import artefacts, common
-from ...kernels.clouds import vdb_io
 from .. import paths, properties, scene_fit
 from ..aerial.state import cloud_haze
 from .fields import bake_and_apply_fields, cloud_fields
+from .grids import check_grids_load
 from .materials import MATERIAL_ROLE, VOLUME_ROLE, _build_material, _sky_lighting
 from .proxies import _clouds_collection, _update_matrices, cloud_description, cloud_proxies
 
@@ -98,7 +98,7 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
         volume = obj.data
         if bpy.path.abspath(volume.filepath) != result.path:
             volume.filepath = result.path
-        _check_grids_load(volume, result.path)
+        check_grids_load(volume, result.path)
         volume.render.space = "WORLD"
         volume.render.precision = "FULL"
         obj.matrix_world = mathutils.Matrix.Identity(4)
@@ -148,17 +148,6 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
     if progress is not None and (proxies or fields):
         progress(1.0, "clouds baked")
     return results
-
-
-def _check_grids_load(volume, path):
-    """After Blender opens the VDB: its density grid must load (a truncated file keeps its
-    header and metadata, so the volume "loads" but its grid does not, and the cloud
-    silently renders as empty space)."""
-    volume.grids.load()
-    grid = next((g for g in volume.grids if g.name == vdb_io.GRID_NAME), None)
-    if grid is None or not grid.load():
-        reason = volume.grids.error_message or ("no density grid" if grid is None else "its voxels do not load")
-        raise RuntimeError(f"clouds: Blender could not load {path}: {reason}; delete it and bake again")
 
 
 def remove_orphan_volumes(scene):

@@ -28,14 +28,14 @@ import bpy
 import mathutils
 
 from ...kernels import clouds as cloud_kernel
-from ...kernels import common
+from ...kernels import artefacts, common
 from ...kernels.clouds import CloudMedium, cloud_types, field_bake, population
 from ...kernels.clouds.visibility import PinholeCamera
 from .. import convert, paths, properties, ranges
-from .materials import MATERIAL_ROLE, _build_material, _sky_lighting
+from .grids import check_grids_load
+from .materials import FIELD_VOLUME_ROLE, MATERIAL_ROLE, _build_material, _sky_lighting
 from .proxies import _clouds_collection, _update_matrices, add_cloud_from_description
 
-FIELD_VOLUME_ROLE = "field_volume"
 FIELD_COLLECTION_ROLE = "field_clouds"
 BAKE_MODE = "per-cloud"
 """One Volume object per cloud: measured faster to render than merged grids
@@ -120,6 +120,12 @@ def add_cloud_field(context_or_scene, region_object=None, **settings):
     elif region_object.type not in ("EMPTY", "MESH"):
         raise ValueError(f"region: {region_object.name!r} must be an empty or a plane, not {region_object.type}")
     field = region_object.skyaddon_field
+    try:
+        _check_settings(field, settings)
+    except ValueError:
+        if created:
+            bpy.data.objects.remove(region_object)
+        raise
     previous = {key: getattr(field, key) for key in (*settings, "is_field")}
     try:
         for key, value in settings.items():
@@ -136,6 +142,20 @@ def add_cloud_field(context_or_scene, region_object=None, **settings):
         raise
     region_object.hide_render = True
     return region_object
+
+
+def _check_settings(field, settings):
+    """Refuse a setting Blender would clamp silently (coverage 1.5 would become 1): each
+    number must lie in its property's range; the kernel's FieldSpec checks the rest."""
+    for key, value in settings.items():
+        prop = field.bl_rna.properties.get(key)
+        if prop is None or key in ("is_field", "baked_hash", "baked_index", "editable_clouds"):
+            raise ValueError(f"{key}: not a cloud field setting")
+        if prop.type in ("FLOAT", "INT"):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{key}: expected a number, got {value!r}")
+            if not prop.hard_min <= value <= prop.hard_max:
+                raise ValueError(f"{key}: must lie in [{prop.hard_min:g}, {prop.hard_max:g}], got {value:g}")
 
 
 def scene_camera(scene):
@@ -179,7 +199,9 @@ def _material_for(medium, settings, scene, materials):
             found[properties.ROLE_KEY] = MATERIAL_ROLE
             found["skyaddon_medium"] = key
         sun_rgb, sky_y = _sky_lighting(scene)
-        _build_material(found, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y)
+        # Aerial perspective hazes a cloud through a slice of the table along its own azimuth
+        # (..aerial.scene); a field's clouds share a material per medium, so none here.
+        _build_material(found, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y, None)
         materials[key] = found
     return materials[key]
 
@@ -238,6 +260,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
             data = target.data
             if bpy.path.abspath(data.filepath) != volume_entry["path"]:
                 data.filepath = volume_entry["path"]
+            check_grids_load(data, volume_entry["path"])
             data.render.space = "WORLD"
             data.render.precision = "FULL"
             target.matrix_world = mathutils.Matrix.Identity(4)
@@ -258,6 +281,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
             results.append({
                 "cloud": entry["name"], "field": obj.name, "volume_object": f"{obj.name} {entry['name']}",
                 "path": entry["path"], "content_hash": entry["content_hash"], "reused_cache": entry["reused"],
+                "cache_note": entry.get("cache_note", ""), "files": artefacts.with_checksum(entry["path"]),
                 "voxel_count": 0, "active_voxel_count": entry["active_voxels"],
                 "bounds_min_m": entry["bounds_min_m"], "bounds_max_m": entry["bounds_max_m"],
                 "voxel_size_m": entry["voxel_size_m"], "voxel_size_auto": bool(obj.skyaddon_field.voxel_size_auto),

@@ -34,6 +34,8 @@ from ..aerial.state import cloud_haze
 from ..sky import baked_sky_record, find_sky_sun
 
 VOLUME_ROLE = "cloud_volume"
+FIELD_VOLUME_ROLE = "field_volume"
+"""A cloud field's Volume objects (:mod:`.fields`), one per cloud, sharing a material per medium."""
 MATERIAL_ROLE = "cloud_material"
 # Kernel grid name (kernels.clouds contract) = Principled Volume's default attribute.
 DENSITY_GRID = "density"
@@ -222,13 +224,16 @@ def apply_cloud_render_settings(scene, *, volume_clipping=None, emissive=None):
     sun_rgb, sky_y = _sky_lighting(scene) if emissive else ((0, 0, 0), 0.0)
     phase = scene.skyaddon.cloud_phase if hasattr(scene, "skyaddon") else "MIE"
     count = 0
+    built = set()   # a field's clouds share one material per medium: build it once
     for obj in scene.objects:
-        if obj.type != "VOLUME" or obj.get(properties.ROLE_KEY) != VOLUME_ROLE:
+        if obj.type != "VOLUME" or obj.get(properties.ROLE_KEY) not in (VOLUME_ROLE, FIELD_VOLUME_ROLE):
             continue
         if volume_clipping is not None:
             obj.data.render.clipping = volume_clipping
         material = obj.active_material
-        if material is not None and material.get(properties.ROLE_KEY) == MATERIAL_ROLE:
+        if (material is not None and material.get(properties.ROLE_KEY) == MATERIAL_ROLE
+                and material.name not in built):
             _build_material(material, _medium_of(obj), phase, emissive, sun_rgb, sky_y, cloud_haze(scene, obj))
+            built.add(material.name)
         count += 1
     return count

@@ -34,8 +34,8 @@ import time
 import bpy
 
 from ...kernels import common
-from .. import render_setup
-from ..clouds import bake_and_apply_clouds
+from .. import properties, render_setup
+from ..clouds import FIELD_VOLUME_ROLE, bake_and_apply_clouds, field_reports
 from ..scenes import build_scene
 from ..aerial.scene import apply_aerial_perspective
 from ..sky import bake_and_apply_sky
@@ -244,6 +244,7 @@ def scene_needs_report(scene, sky, clouds, aerial=None):
         "clouds": [{"cloud": c["cloud"], "voxel_size_m": c["voxel_size_m"],
                     "voxel_size_auto": c.get("voxel_size_auto", False),
                     "reused_cache": c["reused_cache"]} for c in clouds],
+        "cloud_fields": field_reports(scene),   # per field: clouds skipped outside the view / beyond far
         "volume_objects": sum(1 for o in scene.objects if o.type == "VOLUME" and not o.hide_render),
         "volume_bounces": int(scene.cycles.volume_bounces),
         "sky_reused_cache": bool(sky.get("reused_cache")),
@@ -259,6 +260,8 @@ def _disable_clouds(scene):
         cloud = getattr(obj, "skyaddon_cloud", None)
         if cloud is not None and cloud.is_cloud and cloud.volume_object is not None:
             hide_for_this_run(cloud.volume_object)
+        elif obj.type == "VOLUME" and obj.get(properties.ROLE_KEY) == FIELD_VOLUME_ROLE:
+            hide_for_this_run(obj)
 
 
 def _progress_printer(log, label):
