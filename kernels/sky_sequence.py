@@ -3,7 +3,8 @@
 :class:`SkySequence` takes per-frame Sun elevations, azimuths and reuse budgets and a bake
 function; it bakes the model's key frames, measures the model's error from the bakes
 themselves (:func:`sky_difference`), adds keys where the model was too optimistic, and
-serves every frame's sky (:meth:`SkySequence.frame_image`).  No bpy here.
+serves every frame's sky (:meth:`SkySequence.frame_image`, the arithmetic in :func:`interpolate_keys`,
+so a process that holds only a frame's two keys computes the same pixels).  No bpy here.
 """
 import math
 import time
@@ -32,6 +33,27 @@ def sky_difference(image, reference, elevation_deg, count=1500, seed=0):
     return float(quality_model.relative_luminance_error(got, ref).max())
 
 
+def with_log(image):
+    """(image, log image with −inf where ≤ 0), both float32: what :func:`interpolate_keys` needs of a key."""
+    image = np.asarray(image, dtype=np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return image, np.where(image > 0, np.log(image), -np.inf).astype(np.float32)
+
+
+def interpolate_keys(first, second, t):
+    """The frame image at weight ``t`` toward ``second`` between two keys given as :func:`with_log` pairs.
+
+    The same as :func:`kernels.sky_reuse.interpolate_images` (geometric, linear where either key is ≤ 0),
+    with each key's logarithm taken once for all the frames between them.
+    """
+    (first, log_first), (second, log_second) = first, second
+    t = np.float32(t)
+    both = np.isfinite(log_first) & np.isfinite(log_second)
+    with np.errstate(invalid="ignore"):
+        geometric = np.exp((np.float32(1) - t) * log_first + t * log_second)
+    return np.where(both, geometric, (np.float32(1) - t) * first + t * second).astype(np.float32)
+
+
 class SkySequence:
     """The skies of a time-lapse: the model's key frames baked, checked against each other, refined.
 
@@ -45,12 +67,16 @@ class SkySequence:
     baked as a new key; an interval with no neighbouring triple gets its worst frame baked (a
     check) unless the model predicts zero error.  Repeats until nothing changes.
     ``max_bakes`` refuses, before any bake, a plan that would need more (memory, time).
+    ``prefetch(elevations_deg)``, if given, hears before each round of bakes every elevation that
+    round will ask ``bake`` for, so the bakes can run in parallel (a cluster's workers).
     """
 
-    def __init__(self, elevations_deg, azimuths_deg, budgets, bake, curvatures=None, max_bakes=None):
+    def __init__(self, elevations_deg, azimuths_deg, budgets, bake, curvatures=None, max_bakes=None,
+                 prefetch=None):
         self.e, self.a, self.b = sky_reuse.check_inputs(elevations_deg, azimuths_deg, budgets)
         self.curv = sky_reuse.load_curvatures() if curvatures is None and np.any(self.b > 0) else curvatures
         self._bake = bake
+        self._prefetch = prefetch
         self.images = {}
         self._log_cache = {}
         self.bake_seconds = 0.0
@@ -91,6 +117,10 @@ class SkySequence:
         runs = sky_reuse.daylight_runs(self.e)
         keys = sorted(set(keys))
         while True:
+            missing = list(dict.fromkeys(sky_reuse.elevation_key(self.e[k]) for k in keys))
+            missing = [key for key in missing if key not in self.images]
+            if self._prefetch is not None and missing:
+                self._prefetch(missing)
             for k in keys:
                 self.image_for(k)
             self.ratios = {}
@@ -133,18 +163,10 @@ class SkySequence:
             return None
         if frame.kind in ("bake", "reuse"):
             return self.images[frame.bakes[0]]
-        (first, log_first), (second, log_second) = self._logs(frame.bakes[0]), self._logs(frame.bakes[1])
-        t = np.float32(frame.t)
-        both = np.isfinite(log_first) & np.isfinite(log_second)
-        # The same as sky_reuse.interpolate_images, with each key's logarithm taken once.
-        with np.errstate(invalid="ignore"):
-            geometric = np.exp((np.float32(1) - t) * log_first + t * log_second)
-        return np.where(both, geometric, (np.float32(1) - t) * first + t * second).astype(np.float32)
+        return interpolate_keys(self._logs(frame.bakes[0]), self._logs(frame.bakes[1]), frame.t)
 
     def _logs(self, key):
-        """(image, log image with −inf where ≤ 0) of a baked elevation, the log computed once."""
+        """:func:`with_log` of a baked elevation, the log computed once."""
         if key not in self._log_cache:
-            image = self.images[key]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                self._log_cache[key] = (image, np.where(image > 0, np.log(image), -np.inf).astype(np.float32))
+            self._log_cache[key] = with_log(self.images[key])
         return self._log_cache[key]

@@ -186,6 +186,9 @@ def build_parser():
                          help="with --cluster local: the number of worker processes (default: cores / threads)")
     cluster.add_argument("--threads-per-worker", type=_positive_int, metavar="T",
                          help="with --cluster: Cycles threads (and cores reserved) per frame; default 1")
+    cluster.add_argument("--tasks-per-worker", type=_positive_int, metavar="N",
+                         help="with --cluster: a worker process is replaced by a fresh one after N tasks, "
+                              "so Blender's memory never creeps up over a long job; default 10")
     cluster.add_argument("--resume", action="store_true",
                          help="with --cluster: skip frames whose outputs exist and match the request hash "
                               "recorded in the previous <name>.json")
@@ -213,7 +216,8 @@ def parse_args(argv):
 def _check_cluster_options(args):
     if args.cluster is None:
         for option, given in (("--workers", args.workers is not None), ("--resume", args.resume),
-                              ("--threads-per-worker", args.threads_per_worker is not None)):
+                              ("--threads-per-worker", args.threads_per_worker is not None),
+                              ("--tasks-per-worker", args.tasks_per_worker is not None)):
             if given:
                 raise UsageError(f"{option}: only with --cluster")
     elif not args.cluster.strip():
@@ -303,7 +307,8 @@ def _render_on_cluster(args, argv):
     from .cluster import driver
     try:
         report = driver.run(pipeline.RenderRequest.from_args(args, argv), cluster=args.cluster.strip(),
-                            workers=args.workers, threads=args.threads_per_worker or 1, resume=args.resume)
+                            workers=args.workers, threads=args.threads_per_worker or 1, resume=args.resume,
+                            tasks_per_worker=args.tasks_per_worker)
     except pipeline.PipelineError as exc:   # 2: bad input refused before any work; 1: a failure
         print(f"skyaddon: error: {exc}", file=sys.stderr)
         return exc.exit_status

@@ -7,11 +7,11 @@
 * the progress line's ETA is remaining × elapsed / finished.
 """
 import dataclasses
+import hashlib
 import json
+import multiprocessing
 import os
-import subprocess
-import sys
-import textwrap
+import time
 import types
 
 import pytest
@@ -31,7 +31,6 @@ def m():
     return types.SimpleNamespace(**{name: addon_module(f"skyaddon.cluster.{name}")
                                     for name in ("bake_cache", "plan", "progress")})
 
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VERSIONS = {"skyaddon": "0.1.0", "kernels": "0.1.0"}
 FIELDS = {"scene_name": "skyline-sunset", "quality": "preview", "width": 32, "height": 20, "samples": 2,
           "seed": None, "clouds": True, "voxel_size_m": 80.0, "out_dir": "/a", "basename": "x",
@@ -139,42 +138,39 @@ def test_install_refuses_damaged_transfers_and_path_names(m, tmp_path):
     assert not any(p.endswith(".vdb") for p in os.listdir(tmp_path))
 
 
-BAKER = textwrap.dedent("""
-    import hashlib, importlib, os, sys, time
-    from skyaddon import batch_render
-    root = batch_render.load_extension()
-    bake_cache = importlib.import_module(root.__name__ + ".skyaddon.cluster.bake_cache")
-    plan = importlib.import_module(root.__name__ + ".skyaddon.cluster.plan")
-    folder, count = sys.argv[1], int(sys.argv[2])
+def _bake_once(m, folder, start, results):
+    """One process of the race: wait for the others, then ask for the bake."""
     target = os.path.join(folder, "cloud.vdb")
-    open(os.path.join(folder, f"ready-{os.getpid()}"), "w").close()
-    deadline = time.time() + 120
-    while sum(n.startswith("ready-") for n in os.listdir(folder)) < count and time.time() < deadline:
-        time.sleep(0.005)                       # all start together, once all loaded the add-on
+    content = b"voxels" * 1000
 
     def bake():
         with open(os.path.join(folder, "bakes.log"), "a") as log:
-            log.write(f"{os.getpid()}\\n")
-        time.sleep(0.4)                         # long enough for the other process to arrive
-        bake_cache.write_bytes_atomic(target, b"voxels" * 1000)
+            log.write(f"{os.getpid()}\n")
+        time.sleep(0.4)                         # long enough for the other processes to arrive
+        m.bake_cache.write_bytes_atomic(target, content)
         return target
 
     def find():
-        ok = os.path.isfile(target) and plan.file_sha256(target) == hashlib.sha256(b"voxels" * 1000).hexdigest()
+        ok = os.path.isfile(target) and m.plan.file_sha256(target) == hashlib.sha256(content).hexdigest()
         return target if ok else None
 
-    path, baked = bake_cache.bake_once(folder, "cloud-key", bake, find)
-    print(baked, path)
-""")
+    start.wait(timeout=60)                      # all three ask at once
+    results.put(m.bake_cache.bake_once(folder, "cloud-key", bake, find))
 
 
 def test_two_processes_needing_the_same_bake_bake_it_once(m, tmp_path):
-    processes = [subprocess.Popen([sys.executable, "-c", BAKER, str(tmp_path), "3"], cwd=REPO_ROOT,
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(3)]
-    results = [p.communicate(timeout=60) for p in processes]
-    assert all(p.returncode == 0 for p in processes), results
-    outcomes = sorted(out.split()[0] for out, _err in results)
-    assert outcomes == ["False", "False", "True"]
+    # Forked processes: each takes the lock with its own open file, as separate workers do.
+    context = multiprocessing.get_context("fork")
+    start, results = context.Barrier(3), context.Queue()
+    processes = [context.Process(target=_bake_once, args=(m, str(tmp_path), start, results)) for _ in range(3)]
+    for process in processes:
+        process.start()
+    outcomes = sorted((results.get(timeout=60) for _ in processes), key=lambda r: r[1])
+    for process in processes:
+        process.join(timeout=60)
+    assert all(p.exitcode == 0 for p in processes)
+    assert [baked for _path, baked in outcomes] == [False, False, True]
+    assert {path for path, _baked in outcomes} == {str(tmp_path / "cloud.vdb")}
     assert len((tmp_path / "bakes.log").read_text().split()) == 1
     assert (tmp_path / "cloud.vdb").read_bytes() == b"voxels" * 1000
 
@@ -201,6 +197,8 @@ def test_eta_is_remaining_times_elapsed_per_finished_frame(m):
     (["render", "--workers", "2"], "--workers: only with --cluster"),
     (["render", "--resume"], "--resume: only with --cluster"),
     (["render", "--threads-per-worker", "2"], "--threads-per-worker: only with --cluster"),
+    (["render", "--tasks-per-worker", "2"], "--tasks-per-worker: only with --cluster"),
+    (["render", "--cluster", "local", "--tasks-per-worker", "0"], "--tasks-per-worker"),
     (["render", "--cluster", "head:6379", "--workers", "2"], "--workers: only with --cluster local"),
     (["render", "--cluster", " "], "--cluster: expected 'local'"),
     (["render", "--cluster", "local", "--workers", "0"], "--workers"),
@@ -229,11 +227,3 @@ def test_a_bad_request_on_the_cluster_fails_like_a_serial_one_before_ray_starts(
     err = capsys.readouterr().err
     assert "unknown preset 'ultra'" in err and "Ray" not in err
     assert list(tmp_path.iterdir()) == []
-
-
-def test_a_sequence_reaching_the_night_is_refused_on_the_cluster(capsys, tmp_path):
-    """A serial sequence's night frame takes the exposure of the lit frame before it."""
-    cli = enable_addon().skyaddon.cli
-    assert cli.main(["render", "--cluster", "local", "--frames", "10,-19,-30", "--out", str(tmp_path)]) == 1
-    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("skyaddon: error:")]
-    assert len(errors) == 1 and errors[0].startswith("skyaddon: error: --cluster: 2 frames have the sun below -18")

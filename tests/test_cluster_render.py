@@ -1,23 +1,29 @@
-"""A real local Ray cluster with 2 worker processes renders a 3-frame sun sweep.
+"""A real Ray cluster with 2 worker processes renders a sun sweep that reaches the night.
 
-Four command lines, each in its own process as a user runs them, each with a fresh Blender
-user folder (so its bake cache starts empty):
+One Ray head for the whole module (``ray start --head``, 2 CPUs, token authentication, loopback
+only), which the cluster runs join; every command line runs in its own process as a user runs
+it, each with a fresh Blender user folder (so its bake cache starts empty):
 
-1. the serial reference: ``python -m skyaddon render --frames 10,5,2`` (32×20, 2 samples,
-   four tiny clouds), with its bakes in a ``--cache`` folder;
-2. the same request with ``--cluster local --workers 2`` while this test kills worker
-   processes with SIGKILL in the middle of their frames: frame 0's worker once (Ray re-runs
-   it on another worker and it completes), frame 1's worker on both of its attempts (it is
-   reported failed with its error while the other two complete; exit status 1);
-3. ``--resume --cluster 127.0.0.1:PORT``, joining a Ray head this test started with ``ray start``
-   (token authentication, loopback only), with a shared ``--cache`` folder: only frame 1 is
-   rendered, and its bakes are in that folder;
-4. ``--resume`` again: nothing is rendered, no file is touched.
+1. the serial reference: ``python -m skyaddon render --frames 60,59,58,57,-19 --sky-tolerance
+   0.05`` (32×20, 2 samples, four tiny clouds): the time-lapse plan bakes three key skies,
+   interpolates one frame between two of them and bakes nothing for the night frame, which
+   keeps the exposure of the lit frame before it; its bakes go to a ``--cache`` folder, and the
+   assembled scene is saved (``--save-blend``);
+2. the same request on the cluster while this test kills worker processes with SIGKILL in the
+   middle of their frames: the interpolated frame's worker once (Ray re-runs it on another
+   worker and it completes), frame 3's worker on both of its attempts (it is reported failed
+   with its error while the others complete; exit status 1);
+3. ``--resume`` with a shared ``--cache`` folder: only frame 3 is rendered, its key bakes are in
+   that folder;
+4. ``--resume`` again: nothing is rendered, no cluster starts, no file is touched;
+5. the saved .blend (``--blend``) with tolerance 0 for a lit frame and a night frame on a
+   ``--cluster local`` of one worker replaced after every 2 tasks (``--tasks-per-worker``).
 
 Cycles' sampling pattern depends only on the pixel, the sample and the seed, and each worker
 renders with one thread, so a frame rendered on any worker must equal the serial frame bit
-for bit (noise bound: zero).  Which process rendered what is read from the report and
-checked against the processes that were killed.
+for bit (noise bound: zero); the sky plan is the serial run's, so the interpolated and the night
+frames must too.  Which process rendered what is read from the report and checked against the
+processes that were killed.
 """
 import json
 import os
@@ -37,13 +43,20 @@ pytestmark = [pytest.mark.blender, pytest.mark.render]
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--scene", "skyline-sunset", "--width", "32", "--height", "20", "--samples", "2",
-        "--sky-texture-width", "64", "--voxel-size", "80", "--frames", "10,5,2"]
-NAMES = [f"skyline-sunset_f{i:03d}" for i in range(3)]
-RENDER = ["-m", "skyaddon", "render", *TINY]
-CLUSTER = [*RENDER, "--cluster", "local", "--workers", "2"]
+        "--sky-texture-width", "64", "--voxel-size", "80"]
+SWEEP = [*TINY, "--sky-tolerance", "0.05", "--frames", "60,59,58,57,-19"]
+KINDS = ["bake", "interpolate", "bake", "bake", "night"]
+NAMES = [f"skyline-sunset_f{i:03d}" for i in range(len(KINDS))]
+RENDER = ["-m", "skyaddon", "render"]
+BLEND = ["--frames", "10,-19", "--sky-tolerance", "0"]         # the saved scene: a lit frame, then the night
+BLEND_NAMES = ["scene_f000", "scene_f001"]
 TASK_TITLE = "ray::skyaddon "
-# (frame, how many of its attempts to kill): 0 survives one kill, 1 fails twice.
-KILLS = {NAMES[0]: 1, NAMES[1]: 2}
+# (frame, how many of its attempts to kill): the interpolated frame survives one kill, frame 3 fails twice.
+KILLS = {NAMES[1]: 1, NAMES[3]: 2}
+# The report's sky entry of a frame, as far as it says what the frame shows (not where files lie).
+SKY_FIELDS = ("kind", "bakes", "rebaked", "interpolation_t", "predicted_reuse_error", "reuse_budget",
+              "verified_ratio", "sky_tolerance", "sky_settings", "night", "rotation_z_rad", "sun",
+              "mean_luminance_cd_m2", "exposure_ev", "inputs", "hash", "reused_cache")
 
 
 def _env(root, name):
@@ -52,24 +65,23 @@ def _env(root, name):
     return env
 
 
-def _children():
-    parents = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as handle:
-                    parents[int(entry)] = int(handle.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                pass
-    return parents
-
-
 def _descendants(pid):
-    parents = _children()
-    found, frontier = set(), {pid}
+    """The processes below ``pid``, from the kernel's list of each thread's children."""
+    found, frontier = set(), [pid]
     while frontier:
-        frontier = {child for child, parent in parents.items() if parent in frontier} - found
-        found |= frontier
+        parent = frontier.pop()
+        try:
+            threads = os.listdir(f"/proc/{parent}/task")
+        except OSError:
+            continue
+        for thread in threads:
+            try:
+                with open(f"/proc/{parent}/task/{thread}/children") as handle:
+                    children = {int(child) for child in handle.read().split()}
+            except (OSError, ValueError):
+                continue
+            frontier.extend(children - found)
+            found |= children
     return found
 
 
@@ -81,16 +93,16 @@ def _title(pid):
         return ""
 
 
-def _run_killing(args, env, kills, timeout=240):
-    """Run ``args``; SIGKILL each process that runs a frame of ``kills`` 0.5 s into it."""
-    process = subprocess.Popen([sys.executable, *args], cwd=REPO_ROOT, env=env, text=True,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def _run_killing(args, env, kills, workers_of, timeout=240):
+    """Run ``args``; SIGKILL each worker process (a descendant of ``workers_of``) that runs a frame
+    of ``kills``, 0.5 s into it."""
+    process = _start(args, env)
     remaining = dict(kills)
     seen, killed = {}, []
     deadline = time.monotonic() + timeout
     while process.poll() is None and any(remaining.values()) and time.monotonic() < deadline:
         now = time.monotonic()
-        for pid in _descendants(process.pid):
+        for pid in _descendants(workers_of):
             title = _title(pid)
             if not title.startswith(TASK_TITLE):
                 continue
@@ -102,20 +114,28 @@ def _run_killing(args, env, kills, timeout=240):
                     killed.append((pid, frame))
                     remaining[frame] -= 1
         time.sleep(0.05)
-    out, err = process.communicate(timeout=max(1.0, deadline - time.monotonic()))
-    return subprocess.CompletedProcess(process.args, process.returncode, out, err), killed
+    return _finish(process, timeout=max(1.0, deadline - time.monotonic())), killed
 
 
-def _report(run, out):
-    path = out / "skyline-sunset.json"
+def _report(run, out, name="skyline-sunset"):
+    path = out / f"{name}.json"
     assert path.is_file(), f"no report (exit {run.returncode}):\n{run.stderr[-3000:]}"
     with open(path, encoding="utf-8") as handle:
         return json.load(handle)
 
 
+def _start(args, env):
+    return subprocess.Popen([sys.executable, *RENDER, *map(str, args)], cwd=REPO_ROOT, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _finish(process, timeout=240):
+    out, err = process.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
 def _run(args, env):
-    return subprocess.run([sys.executable, *args], cwd=REPO_ROOT, env=env, capture_output=True, text=True,
-                          timeout=240)
+    return _finish(_start(args, env))
 
 
 def _free_port():
@@ -137,11 +157,20 @@ class _Head:
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         self.address = f"127.0.0.1:{self.port}"
 
+    def wait_ready(self, timeout=120):
+        """Until the head's raylet listens (its socket exists)."""
+        deadline = time.monotonic() + timeout
+        socket_path = os.path.join(self.temp, "session_latest", "sockets", "raylet")
+        while not os.path.exists(socket_path):
+            assert self.process.poll() is None, "ray start exited"
+            assert time.monotonic() < deadline, "the Ray head did not start"
+            time.sleep(0.1)
+
     def stop(self):
         try:
             os.killpg(self.process.pid, signal.SIGTERM)
             self.process.wait(timeout=5)
-            time.sleep(1)
+            time.sleep(0.5)
             os.killpg(self.process.pid, signal.SIGKILL)   # what SIGTERM left of the group
         except (ProcessLookupError, subprocess.TimeoutExpired):
             try:
@@ -155,24 +184,31 @@ class _Head:
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("cluster")
     joined = dict(_env(root, "cluster"), RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32))
-    head = _Head(joined)      # starts while the first two runs render
+    out = root / "cluster"
+    head = _Head(joined)      # starts while the serial run renders
     try:
-        serial = _run(["-m", "skyaddon", "render", *TINY, "--out", root / "serial", "--cache", root / "serial-cache"],
-                      _env(root, "serial"))
-        out = root / "cluster"
-        killed_run, killed = _run_killing([*CLUSTER, "--out", out], _env(root, "cluster"), KILLS)
+        serial = _start([*SWEEP, "--out", root / "serial", "--cache", root / "serial-cache",
+                         "--save-blend", root / "scene.blend"], _env(root, "serial"))
+        head.wait_ready()
+        killed_run, killed = _run_killing([*SWEEP, "--cluster", head.address, "--out", out], joined, KILLS,
+                                          head.process.pid)
+        serial = _finish(serial)
         snapshot = {name: (out / f"{name}.exr").stat() for name in NAMES if (out / f"{name}.exr").exists()}
         first_report = _report(killed_run, out)
-        resumed = _run([*RENDER, "--cluster", head.address, "--out", out, "--resume", "--cache", root / "shared"],
+        blend_cluster = _start([*BLEND, "--blend", root / "scene.blend", "--out", root / "blend-cluster",
+                                "--cluster", "local", "--workers", "1", "--tasks-per-worker", "2"],
+                               _env(root, "blend-cluster"))
+        resumed = _run([*SWEEP, "--cluster", head.address, "--out", out, "--resume", "--cache", root / "shared"],
                        joined)
     finally:
         head.stop()
     resumed_report = _report(resumed, out)
     after_resume = {name: (out / f"{name}.exr").stat() for name in NAMES}
-    again = _run([*CLUSTER, "--out", out, "--resume"], _env(root, "cluster"))
+    again = _run([*SWEEP, "--cluster", "local", "--out", out, "--resume"], _env(root, "again"))
     return {"root": root, "serial": serial, "killed_run": killed_run, "killed": killed, "snapshot": snapshot,
             "first_report": first_report, "resumed": resumed, "resumed_report": resumed_report,
-            "after_resume": after_resume, "again": again, "head": head.address}
+            "after_resume": after_resume, "again": again, "head": head.address,
+            "blend_cluster": _finish(blend_cluster)}
 
 
 def _oiio():
@@ -195,26 +231,42 @@ def _ok(run):
     assert run.returncode == 0, f"exit {run.returncode}:\n{run.stderr[-3000:]}"
 
 
+def _serial_report(runs, folder="serial", name="skyline-sunset"):
+    _ok(runs["serial"])
+    with open(runs["root"] / folder / f"{name}.json", encoding="utf-8") as handle:
+        return json.load(handle)
+
+
+def _cached(folder, kind, suffix):
+    return sorted(p.name for p in (folder / kind).iterdir() if p.name.endswith(suffix))
+
+
+def _key_bakes(user_folder):
+    """The sky bakes in a Blender user folder's add-on cache (not a frame's interpolated sky)."""
+    return sorted(p.name for p in user_folder.rglob("sky-*.exr") if "time-lapse-frame" not in p.name)
+
+
 def test_killed_workers_are_retried_elsewhere_and_a_frame_failing_twice_is_reported(runs):
     run, report = runs["killed_run"], runs["first_report"]
-    assert sorted(f for _p, f in runs["killed"]) == [NAMES[0], NAMES[1], NAMES[1]], runs["killed"]
+    assert sorted(f for _p, f in runs["killed"]) == [NAMES[1], NAMES[3], NAMES[3]], runs["killed"]
     assert run.returncode == 1, run.stderr[-3000:]
     frames = {f["name"]: f for f in report["frames"]}
-    assert [frames[n]["status"] for n in NAMES] == ["done", "failed", "done"]
-    assert "died 2 times" in frames[NAMES[1]]["error"]
-    assert f"skyaddon: error: frame {NAMES[1]}:" in run.stderr
-    assert report["cluster"]["frames_failed"] == 1 and report["cluster"]["frames_rendered"] == 2
+    assert [frames[n]["status"] for n in NAMES] == ["done", "done", "done", "failed", "done"]
+    assert "died 2 times" in frames[NAMES[3]]["error"]
+    assert f"skyaddon: error: frame {NAMES[3]}:" in run.stderr
+    assert report["cluster"]["frames_failed"] == 1 and report["cluster"]["frames_rendered"] == 4
     killed_pids = {pid for pid, _f in runs["killed"]}
-    # Frame 0 started twice: first on the process that was killed, then on another one.
-    attempts = [a["worker"]["pid"] for a in frames[NAMES[0]]["attempts"]]
+    # The interpolated frame started twice: first on the process that was killed, then on another one.
+    attempts = [a["worker"]["pid"] for a in frames[NAMES[1]]["attempts"]]
     assert len(attempts) == 2 and attempts[0] in killed_pids and attempts[1] != attempts[0]
-    assert frames[NAMES[0]]["worker"]["pid"] == attempts[1]
-    assert {a["worker"]["pid"] for a in frames[NAMES[1]]["attempts"]} <= killed_pids
+    assert frames[NAMES[1]]["worker"]["pid"] == attempts[1]
+    assert {a["worker"]["pid"] for a in frames[NAMES[3]]["attempts"]} <= killed_pids
     # No partial file: only the finished frames' images and the report are in --out, and the
     # killed workers' private staging folders were removed by the tasks that ran after them.
     out = runs["root"] / "cluster"
-    expected = {f"{n}.{kind}" for n in (NAMES[0], NAMES[2]) for kind in ("png", "exr")} | {"skyline-sunset.json"}
-    assert set(runs["snapshot"]) == {NAMES[0], NAMES[2]}
+    finished = [n for n in NAMES if n != NAMES[3]]
+    expected = {f"{n}.{kind}" for n in finished for kind in ("png", "exr")} | {"skyline-sunset.json"}
+    assert set(runs["snapshot"]) == set(finished)
     assert {p.name for p in out.iterdir()} >= expected
     leftovers = [name for name in os.listdir(tempfile.gettempdir())
                  if any(name.startswith(f"skyaddon-frame-{pid}-") for pid in killed_pids)]
@@ -223,99 +275,138 @@ def test_killed_workers_are_retried_elsewhere_and_a_frame_failing_twice_is_repor
 
 def test_one_progress_line_per_finished_frame_with_an_eta(runs):
     lines = [line for line in runs["killed_run"].stderr.splitlines() if line.startswith("skyaddon: [")]
-    assert len(lines) == 3
+    assert len(lines) == len(NAMES)
     for count, line in enumerate(lines, start=1):
-        assert line.startswith(f"skyaddon: [{count}/3] frame skyline-sunset_f00") and "ETA" in line
+        assert line.startswith(f"skyaddon: [{count}/{len(NAMES)}] frame skyline-sunset_f00") and "ETA" in line
     assert sum("FAILED" in line for line in lines) == 1
 
 
-def test_cluster_frames_equal_the_serial_frames(runs):
-    _ok(runs["serial"])
-    _ok(runs["resumed"])
-    root = runs["root"]
-    for name in NAMES:
+def _assert_same_pixels(serial_folder, cluster_folder, names):
+    for name in names:
         for kind in ("exr", "png"):
-            serial = _pixels(root / "serial" / f"{name}.{kind}")
-            cluster = _pixels(root / "cluster" / f"{name}.{kind}")
+            serial = _pixels(serial_folder / f"{name}.{kind}")
+            cluster = _pixels(cluster_folder / f"{name}.{kind}")
             assert serial.shape == cluster.shape == (20, 32, 4 if kind == "exr" else 3)
             np.testing.assert_array_equal(cluster, serial, err_msg=f"{name}.{kind}")
 
 
-def test_report_has_the_serial_keys_plus_the_worker_and_its_timings(runs):
+def test_cluster_frames_equal_the_serial_frames(runs):
+    """Keys, the interpolated frame, the night frame: the serial sequence's pixels, bit for bit."""
     _ok(runs["serial"])
-    with open(runs["root"] / "serial" / "skyline-sunset.json", encoding="utf-8") as handle:
-        serial = json.load(handle)
-    report = runs["resumed_report"]
+    _ok(runs["resumed"])
+    _assert_same_pixels(runs["root"] / "serial", runs["root"] / "cluster", NAMES)
+
+
+def _assert_same_frames(report, serial):
     assert set(serial) <= set(report) and report["complete"] is True
-    assert [f["name"] for f in report["frames"]] == NAMES
+    assert len(report["frames"]) == len(serial["frames"])
     for frame, reference in zip(report["frames"], serial["frames"]):
         assert set(reference) <= set(frame)
-        assert frame["sun_elevation_deg"] == reference["sun_elevation_deg"]
-        assert frame["exposure_ev"] == pytest.approx(reference["exposure_ev"], abs=1e-6)
-        assert frame["status"] == "done" and len(frame["request_hash"]) == 64
-        assert frame["worker"]["pid"] > 0 and frame["worker"]["host"]
-        timings = frame["cluster_timings_s"]
-        assert timings["wall"] >= timings["task"] >= timings["stages"] > frame["timings_s"]["render"] > 0
+        for key in ("index", "time", "sun_elevation_deg", "sun_azimuth_deg", "exposure_ev"):
+            assert frame[key] == reference[key], (frame["name"], key)
+        for key in SKY_FIELDS:
+            assert frame["sky"].get(key) == reference["sky"].get(key), (frame["name"], key)
         assert os.path.basename(frame["outputs"]["exr"]) == f"{frame['name']}.exr"
+    summary = dict(report["time_lapse"], bake_s=None)
+    assert summary == dict(serial["time_lapse"], bake_s=None)
     assert report["render"]["resolution"] == serial["render"]["resolution"]
     assert report["camera"]["matrix_world"] == serial["camera"]["matrix_world"]
 
 
-def test_the_clouds_are_baked_once_and_fetched_by_the_other_workers(runs):
-    report = runs["first_report"]
+def test_report_is_the_serial_report_plus_the_worker_and_its_timings(runs):
+    """Per frame the serial sun, exposure and sky (which keys, interpolated or baked, re-baked or not)."""
+    _ok(runs["resumed"])
+    serial, report = _serial_report(runs), runs["resumed_report"]
+    assert [f["sky"]["kind"] for f in serial["frames"]] == KINDS
+    _assert_same_frames(report, serial)
+    assert [f["name"] for f in report["frames"]] == NAMES
+    night, lit = report["frames"][-1], report["frames"][-2]
+    assert night["exposure_ev"] == lit["exposure_ev"]        # the night keeps the lit frame's exposure
+    for frame in report["frames"]:
+        assert frame["status"] == "done" and len(frame["request_hash"]) == 64
+        assert frame["worker"]["pid"] > 0 and frame["worker"]["host"]
+        timings = frame["cluster_timings_s"]
+        assert timings["wall"] >= timings["task"] >= timings["stages"] > frame["timings_s"]["render"] > 0
+
+
+def test_the_serial_plans_bakes_are_made_once_each_and_fetched_by_the_frames(runs):
+    serial, report = _serial_report(runs), runs["first_report"]
+    keys = sorted({key for f in serial["frames"] for key in f["sky"]["bakes"]})
+    assert len(keys) == serial["time_lapse"]["sky_bakes"] == 3
     bakes = report["cluster"]["bakes"]
+    assert sorted(b["bake"] for b in bakes) == sorted(["clouds"] + [f"sky-{key}" for key in keys])
+    for bake in bakes:
+        assert bake["attempts"] == 1 and bake["worker"]["pid"] > 0     # one task, one worker
+    # The cluster's cache holds exactly the serial plan's bakes: no frame baked a sky of its own.
+    assert _key_bakes(runs["root"] / "blender-cluster") == _cached(runs["root"] / "serial-cache", "sky", ".exr")
     # Four clouds: each VDB travels with its checksum (kernels.artefacts), so the other
     # workers' caches verify it before reuse.
-    assert [b["bake"] for b in bakes] == ["clouds"] and len(bakes[0]["files"]) == 8
-    names = sorted(f["name"] for f in bakes[0]["files"])
-    assert names == sorted([n for n in names if n.endswith(".vdb")] + [n + ".sha256" for n in names
-                                                                        if n.endswith(".vdb")])
-    baked = {n for n in names if n.endswith(".vdb")}
-    for frame in report["frames"]:
-        if frame["status"] == "done":
-            assert frame["sky"]["reused_cache"] is False          # each frame its own sun
+    clouds = next(b for b in bakes if b["bake"] == "clouds")
+    names = sorted(f["name"] for f in clouds["files"])
+    assert len(names) == 8 and names == sorted([n for n in names if n.endswith(".vdb")] +
+                                               [n + ".sha256" for n in names if n.endswith(".vdb")])
     # Every frame found the clouds in its cache (installed from the bake), none baked them.
     assert all(c["reused_cache"] for c in report["clouds"])
-    assert {os.path.basename(c["path"]) for c in report["clouds"]} == baked
+    assert {os.path.basename(c["path"]) for c in report["clouds"]} == {n for n in names if n.endswith(".vdb")}
 
 
 def test_resume_renders_only_the_failed_frame_then_nothing(runs):
     _ok(runs["resumed"])
     _ok(runs["again"])
     report = runs["resumed_report"]
-    assert report["cluster"]["frames_rendered"] == 1 and report["cluster"]["frames_skipped"] == 2
+    assert report["cluster"]["frames_rendered"] == 1 and report["cluster"]["frames_skipped"] == len(NAMES) - 1
     assert report["cluster"]["address"] == runs["head"] and report["cluster"]["nodes"] == 1
-    assert [bool(f.get("resumed")) for f in report["frames"]] == [True, False, True]
+    assert [bool(f.get("resumed")) for f in report["frames"]] == [name != NAMES[3] for name in NAMES]
     for name, before in runs["snapshot"].items():
         after = runs["after_resume"][name]
         assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns), name
     lines = [line for line in runs["resumed"].stderr.splitlines() if line.startswith("skyaddon: [")]
-    assert len(lines) == 1 and NAMES[1] in lines[0]
+    assert len(lines) == 1 and NAMES[3] in lines[0]
     # The second --resume renders nothing and starts no cluster.
-    assert "3 of 3 frames are intact, skipped" in runs["again"].stderr
+    assert f"{len(NAMES)} of {len(NAMES)} frames are intact, skipped" in runs["again"].stderr
     assert not [line for line in runs["again"].stderr.splitlines() if line.startswith("skyaddon: [")]
     for name in NAMES:
         after = (runs["root"] / "cluster" / f"{name}.exr").stat()
         assert after.st_mtime_ns == runs["after_resume"][name].st_mtime_ns
 
 
-def _cached(folder, kind, suffix):
-    return sorted(p.name for p in (folder / kind).iterdir() if p.name.endswith(suffix))
-
-
 def test_cache_folder_holds_the_bakes_by_content_hash(runs):
     """--cache DIR: the serial run and the joined cluster's worker read and write only there."""
-    _ok(runs["serial"])
+    serial = _serial_report(runs)
     _ok(runs["resumed"])
     root = runs["root"]
-    with open(root / "serial" / "skyline-sunset.json", encoding="utf-8") as handle:
-        serial = json.load(handle)
     clouds = {os.path.basename(c["path"]) for c in serial["clouds"]}
     assert len(clouds) == 4 and set(_cached(root / "serial-cache", "clouds", ".vdb")) == clouds
     assert all(os.path.dirname(c["path"]) == str(root / "serial-cache" / "clouds") for c in serial["clouds"])
-    # The frame the resumed run rendered baked the same clouds (same content hash) into the
-    # shared folder; the serial run baked three skies, the resumed run the one of its frame.
+    # The resumed run planned the sequence again (the same keys, baked into the shared folder) and
+    # its frame baked the same clouds (same content hash) there.
     assert _cached(root / "serial-cache", "clouds", ".vdb") == _cached(root / "shared", "clouds", ".vdb")
-    assert len(_cached(root / "serial-cache", "sky", ".exr")) == 3
-    rendered = next(f for f in runs["resumed_report"]["frames"] if not f.get("resumed"))
-    assert _cached(root / "shared", "sky", ".exr") == [os.path.basename(rendered["sky"]["image_path"])]
+    assert _cached(root / "serial-cache", "sky", ".exr") == _cached(root / "shared", "sky", ".exr")
+    assert len(_cached(root / "shared", "sky", ".exr")) == 3
+
+
+def test_a_blend_file_reaching_the_night_on_a_local_cluster_whose_worker_is_replaced(runs):
+    """--blend on --cluster local, tolerance 0: the lit frame is baked for its own sun first (the
+    night frame keeps its exposure, which the driver's plan reads from that bake), the night frame
+    bakes nothing; the one worker process is replaced after 2 tasks."""
+    _ok(runs["blend_cluster"])
+    root = runs["root"]
+    report = _report(runs["blend_cluster"], root / "blend-cluster", "scene")
+    assert report["complete"] is True and [f["name"] for f in report["frames"]] == BLEND_NAMES
+    assert report["scene"]["source"] == str(root / "scene.blend")
+    lit, night = report["frames"]
+    assert (lit["sky"]["kind"], night["sky"]["kind"]) == ("bake", "night")
+    assert lit["sun_elevation_deg"] == 10.0 and night["sun_elevation_deg"] == -19.0
+    assert night["exposure_ev"] == lit["exposure_ev"] == pytest.approx(lit["sky"]["exposure_ev"], abs=1e-6)
+    assert lit["sky"]["rebaked"] is True and night["sky"]["rebaked"] is False
+    # The night keeps a black sky: every pixel of the lit frame is brighter than the night's.
+    lit_pixels, night_pixels = (_pixels(root / "blend-cluster" / f"{name}.exr")[..., :3] for name in BLEND_NAMES)
+    assert lit_pixels.mean() > 10 * night_pixels.mean()
+    cluster = report["cluster"]
+    assert (cluster["address"], cluster["workers"], cluster["tasks_per_worker"]) == ("local", 1, 2)
+    assert sorted(b["bake"] for b in cluster["bakes"]) == ["clouds", f"sky-{lit['sky']['hash']}"]
+    assert report["time_lapse"]["sky_bakes"] == 1 and report["time_lapse"]["night"] == 1
+    tasks = [b["worker"]["pid"] for b in cluster["bakes"]] + [a["worker"]["pid"] for f in report["frames"]
+                                                              for a in f["attempts"]]
+    assert len(tasks) == 4
+    assert max(tasks.count(pid) for pid in tasks) <= 2 and len(set(tasks)) >= 2

@@ -4,11 +4,14 @@
    any cluster starts), and split into frames named as the serial run names them.
 2. ``--resume``: frames whose outputs are intact and whose request hash matches the previous
    ``<name>.json`` are skipped (:func:`.plan.resumable`).
-3. The scene is built once here to key the bakes: frames whose sky inputs hash the same share
-   one sky bake, and the clouds (the same for every frame) are baked once; each such bake is
-   a task of its own that the frames needing it wait for (bake first), and its files reach
-   the other workers through the object store (:mod:`.bake_cache`).  A bake needed by one
-   frame only is baked by that frame's task.
+3. The scene is built once here and the skies are planned on it with the serial run's own plan
+   (:mod:`.sky_plan`): a sequence's key skies are baked first, each by a task of its own, and
+   every frame task gets its part of the plan (which keys, the interpolation weight, the
+   exposure a night frame carries over); with tolerance 0, frames whose sky inputs hash the same
+   share one sky bake.  The clouds (the same for every frame) are baked once.  Each such bake is
+   a task that the frames needing it wait for (bake first), and its files reach the other
+   workers through the object store (:mod:`.bake_cache`).  A bake needed by one frame only is
+   baked by that frame's task.
 4. Each frame is a task (:func:`.frame_task.render_frame`).  Its images come back as bytes
    with their SHA-256, are checked, and are written into ``--out`` atomically by this
    process; after every frame the report ``<name>.json`` is rewritten (``"complete":
@@ -17,11 +20,8 @@
 5. A frame that failed :data:`.engine.ATTEMPTS` times is reported with its error while the
    others complete; the exit status is then 1.
 
-Each frame's sky is baked exactly for its own sun (shared when several frames hash the same);
-the serial sequence's key-and-interpolate reuse for a sky tolerance above 0
-(:mod:`..sky.time_lapse`) is not used, so such frames are exact where the serial ones are
-within the tolerance.  A sequence reaching the night (sun below −18°) is refused: its night
-frames take the exposure of the lit frame before them.
+So a sequence renders the serial sequence's frames, pixel for pixel, and its report has the
+serial report's ``time_lapse`` and, per frame, the same sky entry (kind, keys, re-baked or not).
 
 The report has the serial report's keys, plus per frame ``status``, ``request_hash``,
 ``outputs_sha256``, ``worker`` (host, pid, Ray node and worker ids), ``attempts`` (every
@@ -37,11 +37,10 @@ import time
 import bpy
 
 from ... import kernels
-from ...kernels import common, solar
-from .. import pipeline
-from .. import sky
+from ...kernels import common
+from .. import paths, pipeline
 from ..pipeline.outputs import _addon_version
-from . import bake_cache, engine, plan
+from . import bake_cache, engine, plan, sky_plan
 from .progress import Progress
 
 ADDON_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
@@ -72,27 +71,11 @@ def _open_file_request(request):
     return dataclasses.replace(request, blend_path=bpy.data.filepath)
 
 
-def _sky_keys(request, validated, frames):
-    """Each frame's sky inputs hash, and whether the scene has clouds, from a scene built here."""
-    scene, built = pipeline.build(request, validated)
-    settings = scene.skyaddon
-    keys = []
-    for frame in frames:
-        if frame.sun_elevation_deg is not None or frame.sun_azimuth_deg is not None:
-            settings.sun_source = "MANUAL"
-        if frame.sun_elevation_deg is not None:
-            settings.sun_elevation_deg = frame.sun_elevation_deg
-        if frame.sun_azimuth_deg is not None:
-            settings.sun_azimuth_deg = frame.sun_azimuth_deg % 360.0
-        keys.append(sky.inputs_hash(sky.sky_inputs(scene)))
-    return keys, bool(request.clouds and built.get("clouds"))
-
-
 def _task_memory_bytes(validated):
     return engine.BASE_TASK_BYTES + validated["width"] * validated["height"] * pipeline.RENDER_BYTES_PER_PIXEL
 
 
-def run(request, *, cluster="local", workers=None, threads=1, resume=False, log=_stderr):
+def run(request, *, cluster="local", workers=None, threads=1, resume=False, tasks_per_worker=None, log=_stderr):
     """Render ``request`` on a cluster; returns the report (also written as ``<name>.json``).
 
     Raises :class:`pipeline.PipelineError` for bad input or a cluster that cannot be used;
@@ -109,13 +92,6 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, log=
     basename, out_dir = validated["basename"], validated["out_dir"]
     json_path = os.path.join(out_dir, basename + ".json")
     frames = plan.frames_for(basename, _suns(request))
-    night = [f.name for f in frames if f.sun_elevation_deg is not None and solar.is_night(f.sun_elevation_deg)]
-    if night and len(frames) > 1:
-        # A serial sequence shows a night frame black at the exposure of the lit frame before
-        # it (skyaddon.sky.time_lapse): state one frame task alone does not have.
-        raise ClusterError(f"--cluster: {len(night)} frames have the sun below {solar.NIGHT_ELEVATION_DEG:g}° "
-                           f"(night, first {night[0]}), whose exposure follows the lit frame before them; "
-                           "render a sequence that reaches the night without --cluster")
     fields = common.jsonable(dataclasses.asdict(request))
     versions = {"skyaddon": _addon_version(), "kernels": kernels.KERNEL_VERSION}
     inputs = {"blend_sha256": plan.file_sha256(request.blend_path)} if request.use_open_file else {}
@@ -130,6 +106,8 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, log=
     parts_index = min(skipped) if skipped else None
     cluster_info = {"engine": "ray", "address": cluster, "frames_skipped": len(skipped)}
     bakes_info = []
+    # A sequence's summary (the serial report's "time_lapse"); the previous one if nothing renders.
+    time_lapse = {"summary": previous.get("time_lapse") if skipped and previous else None}
     if skipped:
         log(f"skyaddon: --resume: {len(skipped)} of {len(frames)} frames are intact, skipped")
 
@@ -150,9 +128,7 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, log=
             "command": list(request.argv),
             "request": fields,
             **{key: parts.get(key) for key in ("scene", "render", "camera", "clouds", "scene_needs")},
-            # Each frame bakes its own sky on its worker (shared by hash); the serial
-            # pipeline's key-and-interpolate reuse (skyaddon.sky.time_lapse) is not used here.
-            "time_lapse": None,
+            "time_lapse": time_lapse["summary"],
             "frames": done,
             "timings_s": stage_totals,
             "outputs": outputs + [json_path],
@@ -164,18 +140,25 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, log=
         }
 
     if to_render:
-        sky_keys, has_clouds = _sky_keys(request, validated, frames)
         memory_bytes = _task_memory_bytes(validated)
+        scene, built = pipeline.build(request, validated)     # the plan's scene, as serially
         try:
-            with engine.Cluster(cluster, workers=workers, threads=threads, addon_root=ADDON_ROOT) as connection:
+            with paths.cache_root(request.cache_dir), \
+                    engine.Cluster(cluster, workers=workers, threads=threads, addon_root=ADDON_ROOT,
+                                   tasks_per_worker=tasks_per_worker) as connection:
                 cluster_info.update(connection.describe())
                 largest = connection.largest_node_memory_bytes()
                 if largest and memory_bytes > largest:
                     raise ClusterError(f"--width/--height: a frame needs about {memory_bytes} bytes, more than "
                                        f"the largest node's {int(largest)} bytes of task memory")
-                _render(connection, request, validated, fields, to_render, hashes, sky_keys, has_clouds,
-                        memory_bytes, records, parts, bakes_info, log, lambda: report(False),
-                        json_path, parts_index)
+                sequence = _render(connection, request, validated, fields, scene, bool(request.clouds and built["clouds"]),
+                                   frames, to_render, hashes, memory_bytes, records, parts, bakes_info, log,
+                                   lambda: report(False), json_path, parts_index)
+                if sequence is not None:
+                    for index in sorted(records):
+                        if records[index].get("status") == "done":
+                            sequence.note_applied(records[index]["sky"])
+                    time_lapse["summary"] = dict(sequence.summary(), place=request.place)
                 cluster_info.update(connection.describe())
         except engine.EngineError as exc:
             raise ClusterError(str(exc)) from None
@@ -187,31 +170,29 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, log=
     return final
 
 
-def _render(connection, request, validated, fields, frames, hashes, sky_keys, has_clouds, memory_bytes,
+def _render(connection, request, validated, fields, scene, has_clouds, all_frames, frames, hashes, memory_bytes,
             records, parts, bakes_info, log, partial_report, json_path, parts_index):
-    """Submit the bakes and frames, collect them as they finish, write their files."""
+    """Submit the bakes and frames, collect them as they finish, write their files; returns the
+    sequence's :class:`..sky.time_lapse.TimeLapseSky` (None for a single frame)."""
     clouds_key = "clouds-" + plan.request_hash(fields, plan.Frame(0, ""), {}, {})[:16]
-    frame_dicts = {frame.index: dict(frame.to_dict(), save_blend=bool(request.save_blend and frame.index == 0),
-                                     sky_key=f"sky-{sky_keys[frame.index]}", clouds_key=clouds_key)
-                   for frame in frames}
-    first = frame_dicts[frames[0].index]
-    bake_refs = {}
-    shared_clouds = has_clouds and len(frames) > 1
-    if shared_clouds:
+    bake_refs, labels = {}, {}
+    if has_clouds and len(frames) > 1:
+        first = dict(frames[0].to_dict(), clouds_key=clouds_key)
         bake_refs["clouds"] = connection.submit("bake_clouds", "bake clouds", fields, first, memory_bytes=memory_bytes)
-    users = {}
-    for frame in frames:
-        users.setdefault(sky_keys[frame.index], []).append(frame)
-    for key, sharing in users.items():
-        if len(sharing) > 1:
-            bake_refs[f"sky-{key}"] = connection.submit("bake_sky", f"bake sky {key}", fields,
-                                                        frame_dicts[sharing[0].index], memory_bytes=memory_bytes)
+        labels["clouds"] = "bake clouds"
+    baker = sky_plan.TaskBaker(connection, fields, memory_bytes)
+    sequence, skies = sky_plan.plan_skies(scene, request, all_frames, frames, baker, log)
+    for digest, ref in baker.refs.items():
+        bake_refs[f"sky-{digest}"], labels[f"sky-{digest}"] = ref, baker.labels[digest]
     frame_refs = {}
     submitted = {}
     for frame in frames:
-        needs = [bake_refs[name] for name in ("clouds", f"sky-{sky_keys[frame.index]}") if name in bake_refs]
-        ref = connection.submit("render_frame", frame.name, fields, frame_dicts[frame.index],
-                                connection.threads, *needs, memory_bytes=memory_bytes)
+        extra, sky_refs = skies[frame.index]
+        frame_dict = dict(frame.to_dict(), save_blend=bool(request.save_blend and frame.index == 0),
+                          clouds_key=clouds_key, **extra)
+        needs = ([bake_refs["clouds"]] if "clouds" in bake_refs else []) + sky_refs
+        ref = connection.submit("render_frame", frame.name, fields, frame_dict, connection.threads, *needs,
+                                memory_bytes=memory_bytes)
         frame_refs[ref] = frame
         submitted[frame.index] = time.time()
     progress = Progress(len(frames), log)
@@ -270,9 +251,8 @@ def _render(connection, request, validated, fields, frames, hashes, sky_keys, ha
             continue
         bakes_info.append({"bake": name, "kind": result["kind"], "worker": result["worker"],
                            "files": [{k: f[k] for k in ("name", "sha256", "size")} for f in result["files"]],
-                           "timings_s": result["timings_s"],
-                           "attempts": len(attempts.get("bake clouds" if name == "clouds" else
-                                                        f"bake sky {name[4:]}", []))})
+                           "timings_s": result["timings_s"], "attempts": len(attempts.get(labels[name], []))})
+    return sequence
 
 
 def _utc(unix_s):

@@ -9,7 +9,8 @@ re-runs on another worker process (``max_retries``); an exception is retried the
 (``retry_exceptions``), so each frame has at most :data:`ATTEMPTS` attempts.  Tasks ask for
 ``num_cpus`` (the threads Cycles uses) and ``memory`` (bytes), so a node runs only as many
 frames as it has cores and memory for, and a worker process is replaced after
-:data:`TASKS_PER_WORKER_PROCESS` tasks so Blender's memory never creeps up over a long job.
+:data:`TASKS_PER_WORKER_PROCESS` tasks (``--tasks-per-worker``) so Blender's memory never creeps
+up over a long job.
 Results (images, packed bakes) travel through Ray's object store; a task that takes another
 task's result as an argument waits for it (the bake-first dependency).
 """
@@ -50,12 +51,13 @@ class Cluster:
     running cluster's head (``HOST:6379``), which is joined and left running.
     """
 
-    def __init__(self, address, *, workers=None, threads=1, addon_root, log=None):
+    def __init__(self, address, *, workers=None, threads=1, addon_root, log=None, tasks_per_worker=None):
         if not isinstance(address, str) or not address.strip():
             raise EngineError("--cluster: expected 'local' or the head's HOST:PORT")
         self.address = address.strip()
         self.threads = max(1, int(threads))
         self.workers = workers
+        self.tasks_per_worker = int(tasks_per_worker or TASKS_PER_WORKER_PROCESS)
         self.addon_root = addon_root
         self.log = log or (lambda line: None)
         self.ray = None
@@ -89,7 +91,7 @@ class Cluster:
             raise EngineError(f"--threads-per-worker: {self.threads} threads per frame, but the cluster has "
                               f"only {cpus} CPUs")
         self._task = ray.remote(num_cpus=self.threads, max_retries=ATTEMPTS - 1, retry_exceptions=True,
-                                max_calls=TASKS_PER_WORKER_PROCESS)(remote.run_in_worker)
+                                max_calls=self.tasks_per_worker)(remote.run_in_worker)
         self.ledger = ray.remote(num_cpus=0)(remote.Ledger).remote()
         self.startup_s = time.perf_counter() - started
         return self
@@ -106,6 +108,7 @@ class Cluster:
     def describe(self):
         return {"engine": "ray", "ray_version": self.ray.__version__, "address": self.address,
                 "workers": self.workers, "threads_per_worker": self.threads,
+                "tasks_per_worker": self.tasks_per_worker,
                 "cluster_cpus": int(self.ray.cluster_resources().get("CPU", 0)),
                 "nodes": sum(1 for node in self.ray.nodes() if node.get("Alive")),
                 "startup_s": self.startup_s}

@@ -3,9 +3,10 @@
 Each entry takes plain data (the request as a dict, a frame as a dict) and returns plain data
 and file bytes, so nothing here depends on a shared file system:
 
-* :func:`bake_clouds` / :func:`bake_sky` build the scene, run the pipeline's own bake stage
-  (its cache, its content-hash file names) and return the baked files packed
-  (:func:`.bake_cache.pack`);
+* :func:`bake_clouds` builds the scene and runs the pipeline's own cloud bake stage (its cache,
+  its content-hash file names); :func:`bake_sky` bakes one sky for the inputs the driver computed
+  (:func:`..sky.bake_sky_file`, the same cached file a serial run writes); both return the baked
+  files packed (:func:`.bake_cache.pack`);
 * :func:`render_frame` installs the bakes it was given into this machine's cache
   (:func:`.bake_cache.install`: under a lock, verified), then runs the pipeline's stages for
   one frame (validate, build scene, bake sky, bake clouds, setup render, render, write
@@ -15,17 +16,23 @@ and file bytes, so nothing here depends on a shared file system:
   anything in ``--out``; its staging folder is removed by the next task on that machine.
 
 The frame is the serial pipeline's frame: the same request with the frame's sun set before
-the scene is built, so the same seed gives the same pixels.  ``threads`` fixes Cycles'
+the scene is built, so the same seed gives the same pixels.  A frame of a sequence gets its sky
+from the driver's plan (``frame["sky_job"]``, :meth:`..sky.time_lapse.TimeLapseSky.replay`): the key
+bakes it names, the interpolation weight, the exposure a night frame carries over; so it is the
+serial sequence's frame, not a frame rendered alone.  ``threads`` fixes Cycles'
 thread count (one worker per core group); None keeps the pipeline's automatic count.
 """
+import contextlib
 import dataclasses
 import os
 import shutil
 import tempfile
 import time
 
-from ...kernels import artefacts
+from ...kernels import artefacts, common
 from .. import paths
+from ..sky import bake_sky_file, inputs_hash
+from ..sky.time_lapse import TimeLapseSky
 from ..pipeline import RenderRequest, validate
 from ..pipeline.outputs import write_outputs
 from ..pipeline.run import (_Stages, bake_clouds as bake_clouds_stage, bake_sky as bake_sky_stage, build,
@@ -99,15 +106,23 @@ def bake_clouds(request_fields, frame):
     return {"kind": "clouds", "files": files, "clouds": clouds, "timings_s": dict(stages.timings)}
 
 
-def bake_sky(request_fields, frame):
-    """Bake the sky of ``frame``; ``{"kind", "files", "sky", "timings_s"}``."""
-    with paths.cache_root(request_fields.get("cache_dir")), _Staging() as staging:
-        stages, _request_, _plan, scene, _built = _prepared_scene(request_fields, frame, staging)
-        with _locked("sky", frame["sky_key"]):
-            sky = stages.run("bake sky", bake_sky_stage, scene, _quiet)
+def bake_sky(request_fields, inputs):
+    """Bake (or find, verified) the sky of ``inputs`` (:func:`..sky.inputs.sky_inputs`);
+    ``{"kind", "files", "sky", "timings_s"}``."""
+    started = time.perf_counter()
+    with paths.cache_root(request_fields.get("cache_dir")):
+        with _locked("sky", f"sky-{inputs_hash(inputs)}"):
+            record = common.jsonable(bake_sky_file(None, inputs=inputs))
         # The EXR, its checksum and the sun lamp values' JSON sidecar, all with the same key.
-        files = bake_cache.pack(sky["files"], data=not _shared(request_fields))
-    return {"kind": "sky", "files": files, "sky": sky, "timings_s": dict(stages.timings)}
+        files = bake_cache.pack(record["files"], data=not _shared(request_fields))
+    return {"kind": "sky", "files": files, "sky": record, "timings_s": {"bake sky": time.perf_counter() - started}}
+
+
+def _locate_key(record):
+    """This machine's verified copy of a key bake (installed from the driver's plan; baked again
+    under its lock if missing or damaged)."""
+    with _locked("sky", f"sky-{record['hash']}"):
+        return bake_sky_file(None, inputs=record["inputs"])
 
 
 def install_bakes(bakes):
@@ -134,9 +149,14 @@ def _render_frame(request_fields, frame, threads, bakes):
     install_seconds = time.perf_counter() - t0
     with _Staging() as staging:
         stages, request, plan, scene, built = _prepared_scene(request_fields, frame, staging)
-        # A bake nobody shipped (this frame's own sky) is written under its key's lock.
-        with _locked("sky", frame["sky_key"]):
-            sky = stages.run("bake sky", bake_sky_stage, scene, _quiet)
+        time_lapse = _sequence_sky(scene, frame, bakes)
+        # A bake nobody shipped (this frame's own sky) is written under its key's lock; a frame
+        # of a sequence's plan bakes nothing (its keys were baked first) or is a night frame.
+        with _locked("sky", frame["sky_key"]) if frame["sky_key"] else contextlib.nullcontext():
+            if time_lapse is None:
+                sky = stages.run("bake sky", bake_sky_stage, scene, _quiet)
+            else:
+                sky = stages.run("bake sky", lambda: common.jsonable(time_lapse.apply(frame["index"])))
         with _locked("clouds", frame["clouds_key"]):
             clouds = stages.run("bake clouds", bake_clouds_stage, scene, request, _quiet)
         has_clouds = None if request.use_open_file else bool(clouds)
@@ -149,6 +169,8 @@ def _render_frame(request_fields, frame, threads, bakes):
         outputs = stages.run("write outputs", write_outputs, scene, staging, frame["name"],
                              request.save_blend)
         files = {kind: bake_cache.pack([path])[0] for kind, path in outputs.items()}
+        if time_lapse is not None:
+            time_lapse.close()
     record = {
         "index": frame["index"],
         "name": frame["name"],
@@ -165,8 +187,27 @@ def _render_frame(request_fields, frame, threads, bakes):
         "render": render_settings,
         "camera": camera_parameters(scene),
         "clouds": clouds,
-        "scene_needs": scene_needs_report(scene, sky, clouds, render_settings.get("aerial_perspective")),
+        "scene_needs": scene_needs_report(scene, sky if "inputs" in sky else None, clouds,
+                                          render_settings.get("aerial_perspective")),
     }
     return {"frame": record, "parts": parts, "files": files,
             "bakes_installed": [{k: v for k, v in e.items()} for e in installed],
             "install_bakes_s": install_seconds}
+
+
+def _sequence_sky(scene, frame, bakes):
+    """The replayed plan of a sequence's frame (None for a single frame).
+
+    With tolerance 0 a lit frame bakes its own sky as the serial run does; when the driver shipped
+    that bake (frames sharing a sun), the first frame using it reports whether it was baked for this
+    run, as the serial run's first use of it does.
+    """
+    job = frame.get("sky_job")
+    if job is None:
+        return None
+    time_lapse = TimeLapseSky.replay(scene, job, locate=_locate_key)
+    shipped = {bake["sky"]["hash"]: bake["sky"] for bake in bakes if bake["kind"] == "sky"}
+    key = (frame["sky_key"] or "")[len("sky-"):]
+    if time_lapse.exact and frame.get("first_use") and key in shipped:
+        time_lapse.reused_cache = bool(shipped[key]["reused_cache"])
+    return time_lapse

@@ -39,7 +39,7 @@ from ..clouds import FIELD_VOLUME_ROLE, bake_and_apply_clouds, field_reports
 from ..scenes import build_scene
 from ..aerial.scene import apply_aerial_perspective
 from ..sky import bake_and_apply_sky
-from ..sky.time_lapse import TimeLapseSky
+from ..sky.time_lapse import TimeLapseSky, set_frame_sun
 from .outputs import _addon_version, hide_for_this_run, write_outputs
 from .errors import PipelineError, one_line
 from .request import validate
@@ -98,10 +98,7 @@ def run(request, *, log=_stderr):
     time_lapse = None
     if len(suns) > 1:
         # A sweep or a time-lapse: the key skies are baked on the first frame, the others reuse them.
-        azimuth = float(scene.skyaddon.sun_azimuth_deg)
-        time_lapse = TimeLapseSky(scene, [sun["sun_elevation_deg"] for sun in suns],
-                                  [sun.get("sun_azimuth_deg", azimuth) for sun in suns],
-                                  progress=_progress_printer(log, "sky"))
+        time_lapse = TimeLapseSky.for_frames(scene, suns, progress=_progress_printer(log, "sky"))
     cloud_results = []
     frames = []
     render_settings = None
@@ -109,10 +106,7 @@ def run(request, *, log=_stderr):
         stages.new_frame()
         tag = f"frame {frame_index + 1}/{len(suns)}" if len(suns) > 1 else None
         if sun is not None:
-            scene.skyaddon.sun_source = "MANUAL"
-            scene.skyaddon.sun_elevation_deg = sun["sun_elevation_deg"]
-            if sun.get("sun_azimuth_deg") is not None:
-                scene.skyaddon.sun_azimuth_deg = sun["sun_azimuth_deg"] % 360.0
+            set_frame_sun(scene, sun["sun_elevation_deg"], sun.get("sun_azimuth_deg"))
         if time_lapse is not None:
             sky = stages.run("bake sky", lambda i=frame_index: common.jsonable(time_lapse.apply(i)), detail=tag)
         else:
