@@ -11,13 +11,14 @@ it, each with a fresh Blender user folder (so its bake cache starts empty):
    assembled scene is saved (``--save-blend``);
 2. the same request on the cluster while this test kills worker processes with SIGKILL in the
    middle of their frames: the interpolated frame's worker once (Ray re-runs it on another
-   worker and it completes), frame 3's worker on both of its attempts (it is reported failed
-   with its error while the others complete; exit status 1);
-3. ``--resume`` with a shared ``--cache`` folder: only frame 3 is rendered, its key bakes are in
-   that folder;
+   worker and it completes), the night frame's worker on both of its attempts (it is reported
+   failed with its error while the others complete; exit status 1);
+3. ``--resume``: only the night frame is rendered, with the same plan (its keys found in the
+   cache, no bake task) and so the exposure of the lit frame before it;
 4. ``--resume`` again: nothing is rendered, no cluster starts, no file is touched;
-5. the saved .blend (``--blend``) with tolerance 0 for a lit frame and a night frame on a
-   ``--cluster local`` of one worker replaced after every 2 tasks (``--tasks-per-worker``).
+5. at the same time, the saved .blend (``--blend``) with tolerance 0 for a lit frame and a night
+   frame, one task at a time (``--threads-per-worker 2``), each worker process replaced after 2
+   tasks (``--tasks-per-worker``), its bakes in a ``--cache`` folder that the workers read and write.
 
 Cycles' sampling pattern depends only on the pixel, the sample and the seed, and each worker
 renders with one thread, so a frame rendered on any worker must equal the serial frame bit
@@ -25,6 +26,8 @@ for bit (noise bound: zero); the sky plan is the serial run's, so the interpolat
 frames must too.  Which process rendered what is read from the report and checked against the
 processes that were killed.
 """
+import contextlib
+import io
 import json
 import os
 import secrets
@@ -48,11 +51,13 @@ SWEEP = [*TINY, "--sky-tolerance", "0.05", "--frames", "60,59,58,57,-19"]
 KINDS = ["bake", "interpolate", "bake", "bake", "night"]
 NAMES = [f"skyline-sunset_f{i:03d}" for i in range(len(KINDS))]
 RENDER = ["-m", "skyaddon", "render"]
-BLEND = ["--frames", "10,-19", "--sky-tolerance", "0"]         # the saved scene: a lit frame, then the night
+# The saved scene: a lit frame, then the night; without aerial perspective (the sweep has it on).
+BLEND = ["--frames", "10,-19", "--sky-tolerance", "0", "--aerial-perspective", "off"]
 BLEND_NAMES = ["scene_f000", "scene_f001"]
 TASK_TITLE = "ray::skyaddon "
-# (frame, how many of its attempts to kill): the interpolated frame survives one kill, frame 3 fails twice.
-KILLS = {NAMES[1]: 1, NAMES[3]: 2}
+# (frame, how many of its attempts to kill): the interpolated frame survives one kill, the night fails twice.
+KILLS = {NAMES[1]: 1, NAMES[4]: 2}
+FAILED = 4
 # The report's sky entry of a frame, as far as it says what the frame shows (not where files lie).
 SKY_FIELDS = ("kind", "bakes", "rebaked", "interpolation_t", "predicted_reuse_error", "reuse_budget",
               "verified_ratio", "sky_tolerance", "sky_settings", "night", "rotation_z_rad", "sun",
@@ -95,7 +100,7 @@ def _title(pid):
 
 def _run_killing(args, env, kills, workers_of, timeout=240):
     """Run ``args``; SIGKILL each worker process (a descendant of ``workers_of``) that runs a frame
-    of ``kills``, 0.5 s into it."""
+    of ``kills``, 0.2 s into it."""
     process = _start(args, env)
     remaining = dict(kills)
     seen, killed = {}, []
@@ -109,7 +114,7 @@ def _run_killing(args, env, kills, workers_of, timeout=240):
             frame = title[len(TASK_TITLE):].strip()
             if remaining.get(frame) and (pid, frame) not in {(p, f) for p, f in killed}:
                 first = seen.setdefault((pid, frame), now)
-                if now - first >= 0.5:
+                if now - first >= 0.2:
                     os.kill(pid, signal.SIGKILL)
                     killed.append((pid, frame))
                     remaining[frame] -= 1
@@ -136,6 +141,15 @@ def _finish(process, timeout=240):
 
 def _run(args, env):
     return _finish(_start(args, env))
+
+
+def _in_process(args):
+    """The command line run by this process's add-on (nothing to render: no Blender start to pay for)."""
+    from addon_helpers import enable_addon
+    errors = io.StringIO()
+    with contextlib.redirect_stderr(errors):
+        status = enable_addon().skyaddon.cli.main(["render", *map(str, args)])
+    return subprocess.CompletedProcess(args, status, "", errors.getvalue())
 
 
 def _free_port():
@@ -166,26 +180,34 @@ class _Head:
             assert time.monotonic() < deadline, "the Ray head did not start"
             time.sleep(0.1)
 
-    def stop(self):
+    def terminate(self):
+        """Ask the head to shut down (it takes a few seconds; :meth:`stop` waits for it)."""
         try:
             os.killpg(self.process.pid, signal.SIGTERM)
-            self.process.wait(timeout=5)
-            time.sleep(0.5)
+        except ProcessLookupError:
+            pass
+
+    def stop(self):
+        self.terminate()
+        try:
+            self.process.wait(timeout=2)
+        except subprocess.TimeoutExpired:
+            pass
+        try:
             os.killpg(self.process.pid, signal.SIGKILL)   # what SIGTERM left of the group
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            try:
-                os.killpg(self.process.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        except ProcessLookupError:
+            pass
+        self.process.wait(timeout=10)
         shutil.rmtree(self.temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, request):
     root = tmp_path_factory.mktemp("cluster")
     joined = dict(_env(root, "cluster"), RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32))
     out = root / "cluster"
     head = _Head(joined)      # starts while the serial run renders
+    request.addfinalizer(head.stop)
     try:
         serial = _start([*SWEEP, "--out", root / "serial", "--cache", root / "serial-cache",
                          "--save-blend", root / "scene.blend"], _env(root, "serial"))
@@ -196,19 +218,19 @@ def runs(tmp_path_factory):
         snapshot = {name: (out / f"{name}.exr").stat() for name in NAMES if (out / f"{name}.exr").exists()}
         first_report = _report(killed_run, out)
         blend_cluster = _start([*BLEND, "--blend", root / "scene.blend", "--out", root / "blend-cluster",
-                                "--cluster", "local", "--workers", "1", "--tasks-per-worker", "2"],
-                               _env(root, "blend-cluster"))
-        resumed = _run([*SWEEP, "--cluster", head.address, "--out", out, "--resume", "--cache", root / "shared"],
-                       joined)
+                                "--cache", root / "blend-cache", "--cluster", head.address, "--threads-per-worker",
+                                "2", "--tasks-per-worker", "2"], joined)
+        resumed = _run([*SWEEP, "--cluster", head.address, "--out", out, "--resume"], joined)
+        blend_cluster = _finish(blend_cluster)
     finally:
-        head.stop()
+        head.terminate()      # shuts down while the rest runs
     resumed_report = _report(resumed, out)
     after_resume = {name: (out / f"{name}.exr").stat() for name in NAMES}
-    again = _run([*SWEEP, "--cluster", "local", "--out", out, "--resume"], _env(root, "again"))
+    again = _in_process([*SWEEP, "--cluster", "local", "--out", out, "--resume"])
     return {"root": root, "serial": serial, "killed_run": killed_run, "killed": killed, "snapshot": snapshot,
             "first_report": first_report, "resumed": resumed, "resumed_report": resumed_report,
             "after_resume": after_resume, "again": again, "head": head.address,
-            "blend_cluster": _finish(blend_cluster)}
+            "blend_cluster": blend_cluster}
 
 
 def _oiio():
@@ -248,23 +270,23 @@ def _key_bakes(user_folder):
 
 def test_killed_workers_are_retried_elsewhere_and_a_frame_failing_twice_is_reported(runs):
     run, report = runs["killed_run"], runs["first_report"]
-    assert sorted(f for _p, f in runs["killed"]) == [NAMES[1], NAMES[3], NAMES[3]], runs["killed"]
+    assert sorted(f for _p, f in runs["killed"]) == [NAMES[1], NAMES[FAILED], NAMES[FAILED]], runs["killed"]
     assert run.returncode == 1, run.stderr[-3000:]
     frames = {f["name"]: f for f in report["frames"]}
-    assert [frames[n]["status"] for n in NAMES] == ["done", "done", "done", "failed", "done"]
-    assert "died 2 times" in frames[NAMES[3]]["error"]
-    assert f"skyaddon: error: frame {NAMES[3]}:" in run.stderr
+    assert [frames[n]["status"] for n in NAMES] == ["done", "done", "done", "done", "failed"]
+    assert "died 2 times" in frames[NAMES[FAILED]]["error"]
+    assert f"skyaddon: error: frame {NAMES[FAILED]}:" in run.stderr
     assert report["cluster"]["frames_failed"] == 1 and report["cluster"]["frames_rendered"] == 4
     killed_pids = {pid for pid, _f in runs["killed"]}
     # The interpolated frame started twice: first on the process that was killed, then on another one.
     attempts = [a["worker"]["pid"] for a in frames[NAMES[1]]["attempts"]]
     assert len(attempts) == 2 and attempts[0] in killed_pids and attempts[1] != attempts[0]
     assert frames[NAMES[1]]["worker"]["pid"] == attempts[1]
-    assert {a["worker"]["pid"] for a in frames[NAMES[3]]["attempts"]} <= killed_pids
+    assert {a["worker"]["pid"] for a in frames[NAMES[FAILED]]["attempts"]} <= killed_pids
     # No partial file: only the finished frames' images and the report are in --out, and the
     # killed workers' private staging folders were removed by the tasks that ran after them.
     out = runs["root"] / "cluster"
-    finished = [n for n in NAMES if n != NAMES[3]]
+    finished = [n for n in NAMES if n != NAMES[FAILED]]
     expected = {f"{n}.{kind}" for n in finished for kind in ("png", "exr")} | {"skyline-sunset.json"}
     assert set(runs["snapshot"]) == set(finished)
     assert {p.name for p in out.iterdir()} >= expected
@@ -297,36 +319,34 @@ def test_cluster_frames_equal_the_serial_frames(runs):
     _assert_same_pixels(runs["root"] / "serial", runs["root"] / "cluster", NAMES)
 
 
-def _assert_same_frames(report, serial):
+def test_report_is_the_serial_report_plus_the_worker_and_its_timings(runs):
+    """Per frame the serial sun, exposure and sky (which keys, interpolated or baked, re-baked or not)."""
+    _ok(runs["resumed"])
+    serial, first, report = _serial_report(runs), runs["first_report"], runs["resumed_report"]
+    assert [f["sky"]["kind"] for f in serial["frames"]] == KINDS
+    assert [f["name"] for f in report["frames"]] == NAMES
     assert set(serial) <= set(report) and report["complete"] is True
-    assert len(report["frames"]) == len(serial["frames"])
+    assert dict(first["time_lapse"], bake_s=None) == dict(serial["time_lapse"], bake_s=None)
     for frame, reference in zip(report["frames"], serial["frames"]):
         assert set(reference) <= set(frame)
         for key in ("index", "time", "sun_elevation_deg", "sun_azimuth_deg", "exposure_ev"):
             assert frame[key] == reference[key], (frame["name"], key)
         for key in SKY_FIELDS:
             assert frame["sky"].get(key) == reference["sky"].get(key), (frame["name"], key)
-        assert os.path.basename(frame["outputs"]["exr"]) == f"{frame['name']}.exr"
-    summary = dict(report["time_lapse"], bake_s=None)
-    assert summary == dict(serial["time_lapse"], bake_s=None)
-    assert report["render"]["resolution"] == serial["render"]["resolution"]
-    assert report["camera"]["matrix_world"] == serial["camera"]["matrix_world"]
-
-
-def test_report_is_the_serial_report_plus_the_worker_and_its_timings(runs):
-    """Per frame the serial sun, exposure and sky (which keys, interpolated or baked, re-baked or not)."""
-    _ok(runs["resumed"])
-    serial, report = _serial_report(runs), runs["resumed_report"]
-    assert [f["sky"]["kind"] for f in serial["frames"]] == KINDS
-    _assert_same_frames(report, serial)
-    assert [f["name"] for f in report["frames"]] == NAMES
-    night, lit = report["frames"][-1], report["frames"][-2]
-    assert night["exposure_ev"] == lit["exposure_ev"]        # the night keeps the lit frame's exposure
-    for frame in report["frames"]:
         assert frame["status"] == "done" and len(frame["request_hash"]) == 64
         assert frame["worker"]["pid"] > 0 and frame["worker"]["host"]
+        assert os.path.basename(frame["outputs"]["exr"]) == f"{frame['name']}.exr"
         timings = frame["cluster_timings_s"]
         assert timings["wall"] >= timings["task"] >= timings["stages"] > frame["timings_s"]["render"] > 0
+    # The resumed night frame keeps the exposure of the lit frame before it (rendered by the first
+    # run): the plan carries it over.
+    night, lit = report["frames"][FAILED], report["frames"][FAILED - 1]
+    assert night["exposure_ev"] == lit["exposure_ev"] and lit.get("resumed") and not night.get("resumed")
+    # The resume planned with the first run's keys, found in the cache: nothing baked again, no bake task.
+    assert report["time_lapse"]["rebaked"] == 0
+    assert [b.get("found_in_cache") for b in report["cluster"]["bakes"]] == [True] * 3
+    assert report["render"]["resolution"] == serial["render"]["resolution"]
+    assert report["camera"]["matrix_world"] == serial["camera"]["matrix_world"]
 
 
 def test_the_serial_plans_bakes_are_made_once_each_and_fetched_by_the_frames(runs):
@@ -356,12 +376,12 @@ def test_resume_renders_only_the_failed_frame_then_nothing(runs):
     report = runs["resumed_report"]
     assert report["cluster"]["frames_rendered"] == 1 and report["cluster"]["frames_skipped"] == len(NAMES) - 1
     assert report["cluster"]["address"] == runs["head"] and report["cluster"]["nodes"] == 1
-    assert [bool(f.get("resumed")) for f in report["frames"]] == [name != NAMES[3] for name in NAMES]
+    assert [bool(f.get("resumed")) for f in report["frames"]] == [name != NAMES[FAILED] for name in NAMES]
     for name, before in runs["snapshot"].items():
         after = runs["after_resume"][name]
         assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns), name
     lines = [line for line in runs["resumed"].stderr.splitlines() if line.startswith("skyaddon: [")]
-    assert len(lines) == 1 and NAMES[3] in lines[0]
+    assert len(lines) == 1 and NAMES[FAILED] in lines[0]
     # The second --resume renders nothing and starts no cluster.
     assert f"{len(NAMES)} of {len(NAMES)} frames are intact, skipped" in runs["again"].stderr
     assert not [line for line in runs["again"].stderr.splitlines() if line.startswith("skyaddon: [")]
@@ -371,24 +391,30 @@ def test_resume_renders_only_the_failed_frame_then_nothing(runs):
 
 
 def test_cache_folder_holds_the_bakes_by_content_hash(runs):
-    """--cache DIR: the serial run and the joined cluster's worker read and write only there."""
+    """--cache DIR: the serial run and a cluster's workers read and write only there."""
     serial = _serial_report(runs)
-    _ok(runs["resumed"])
+    _ok(runs["blend_cluster"])
     root = runs["root"]
     clouds = {os.path.basename(c["path"]) for c in serial["clouds"]}
     assert len(clouds) == 4 and set(_cached(root / "serial-cache", "clouds", ".vdb")) == clouds
     assert all(os.path.dirname(c["path"]) == str(root / "serial-cache" / "clouds") for c in serial["clouds"])
-    # The resumed run planned the sequence again (the same keys, baked into the shared folder) and
-    # its frame baked the same clouds (same content hash) there.
-    assert _cached(root / "serial-cache", "clouds", ".vdb") == _cached(root / "shared", "clouds", ".vdb")
-    assert _cached(root / "serial-cache", "sky", ".exr") == _cached(root / "shared", "sky", ".exr")
-    assert len(_cached(root / "shared", "sky", ".exr")) == 3
+    keys = {key for f in serial["frames"] for key in f["sky"]["bakes"]}
+    assert _cached(root / "serial-cache", "sky", ".exr") == sorted(f"sky-{key}.exr" for key in keys)
+    # The cluster run of the saved scene baked the same clouds (same content hash) and its lit
+    # frame's sky into its --cache folder, not into the workers' user folder.
+    report = _report(runs["blend_cluster"], root / "blend-cluster", "scene")
+    sky = f"sky-{report['frames'][0]['sky']['hash']}.exr"
+    assert _cached(root / "blend-cache", "clouds", ".vdb") == sorted(clouds)
+    assert _cached(root / "blend-cache", "sky", ".exr") == [sky]
+    assert all(os.path.dirname(c["path"]) == str(root / "blend-cache" / "clouds") for c in report["clouds"])
+    assert os.path.dirname(report["frames"][0]["sky"]["image_path"]) == str(root / "blend-cache" / "sky")
+    assert sky not in _key_bakes(root / "blender-cluster")
 
 
-def test_a_blend_file_reaching_the_night_on_a_local_cluster_whose_worker_is_replaced(runs):
-    """--blend on --cluster local, tolerance 0: the lit frame is baked for its own sun first (the
-    night frame keeps its exposure, which the driver's plan reads from that bake), the night frame
-    bakes nothing; the one worker process is replaced after 2 tasks."""
+def test_a_blend_file_reaching_the_night_one_task_at_a_time_with_workers_replaced(runs):
+    """--blend, tolerance 0: the lit frame is baked for its own sun first (the night frame keeps its
+    exposure, which the driver's plan reads from that bake), the night frame bakes nothing; two
+    Cycles threads per task on the 2-CPU cluster, and each worker process replaced after 2 tasks."""
     _ok(runs["blend_cluster"])
     root = runs["root"]
     report = _report(runs["blend_cluster"], root / "blend-cluster", "scene")
@@ -399,13 +425,15 @@ def test_a_blend_file_reaching_the_night_on_a_local_cluster_whose_worker_is_repl
     assert lit["sun_elevation_deg"] == 10.0 and night["sun_elevation_deg"] == -19.0
     assert night["exposure_ev"] == lit["exposure_ev"] == pytest.approx(lit["sky"]["exposure_ev"], abs=1e-6)
     assert lit["sky"]["rebaked"] is True and night["sky"]["rebaked"] is False
-    # The night keeps a black sky: every pixel of the lit frame is brighter than the night's.
+    # The night keeps a black sky: the lit frame is far brighter.
     lit_pixels, night_pixels = (_pixels(root / "blend-cluster" / f"{name}.exr")[..., :3] for name in BLEND_NAMES)
     assert lit_pixels.mean() > 10 * night_pixels.mean()
-    cluster = report["cluster"]
-    assert (cluster["address"], cluster["workers"], cluster["tasks_per_worker"]) == ("local", 1, 2)
-    assert sorted(b["bake"] for b in cluster["bakes"]) == ["clouds", f"sky-{lit['sky']['hash']}"]
     assert report["time_lapse"]["sky_bakes"] == 1 and report["time_lapse"]["night"] == 1
+    cluster = report["cluster"]
+    assert (cluster["threads_per_worker"], cluster["tasks_per_worker"]) == (2, 2)
+    assert report["render"]["threads"] == 2
+    assert [f["aerial_perspective"]["enabled"] for f in report["frames"]] == [False, False]
+    assert sorted(b["bake"] for b in cluster["bakes"]) == ["clouds", f"sky-{lit['sky']['hash']}"]
     tasks = [b["worker"]["pid"] for b in cluster["bakes"]] + [a["worker"]["pid"] for f in report["frames"]
                                                               for a in f["attempts"]]
     assert len(tasks) == 4

@@ -183,7 +183,7 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
     baker = sky_plan.TaskBaker(connection, fields, memory_bytes)
     sequence, skies = sky_plan.plan_skies(scene, request, all_frames, frames, baker, log)
     for digest, ref in baker.refs.items():
-        bake_refs[f"sky-{digest}"], labels[f"sky-{digest}"] = ref, baker.labels[digest]
+        bake_refs[f"sky-{digest}"], labels[f"sky-{digest}"] = ref, baker.labels.get(digest)
     frame_refs = {}
     submitted = {}
     for frame in frames:
@@ -249,8 +249,11 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
         except connection.ray.exceptions.RayError as exc:
             bakes_info.append({"bake": name, "error": engine.error_line(connection.ray, exc)})
             continue
-        bakes_info.append({"bake": name, "kind": result["kind"], "worker": result["worker"],
-                           "files": [{k: f[k] for k in ("name", "sha256", "size")} for f in result["files"]],
+        files = [{k: f[k] for k in ("name", "sha256", "size")} for f in result["files"]]
+        if labels[name] is None:      # found in this machine's cache, shipped from here: no task
+            bakes_info.append({"bake": name, "kind": result["kind"], "found_in_cache": True, "files": files})
+            continue
+        bakes_info.append({"bake": name, "kind": result["kind"], "worker": result["worker"], "files": files,
                            "timings_s": result["timings_s"], "attempts": len(attempts.get(labels[name], []))})
     return sequence
 

@@ -6,7 +6,9 @@
   the object the serial run makes (:meth:`..sky.time_lapse.TimeLapseSky.for_frames`), with a
   :class:`TaskBaker`: each bake the plan asks for is a task of its own (bake first), submitted
   once per inputs hash (so no two workers ever bake it), several at once where the plan knows
-  them ahead (each round of key frames, ``kernels.sky_sequence.SkySequence``'s ``prefetch``).
+  them ahead (each round of key frames, ``kernels.sky_sequence.SkySequence``'s ``prefetch``); a
+  bake the driver's cache already holds, verified, is shipped from there (``ray.put``) and
+  bakes nothing (a re-run, ``--resume``).
   Its files come back through the object store (or stay in the shared ``--cache`` folder), are
   installed into the driver's cache under the key's lock and verified
   (:mod:`.bake_cache`, :func:`..sky.bake_sky_file`), and the plan reads the images there: the
@@ -21,6 +23,8 @@
 
 No Ray here but through :mod:`.engine`'s connection.
 """
+
+from ...kernels import common
 from .. import paths
 from ..pipeline import PipelineError
 from ..pipeline.run import _progress_printer
@@ -36,22 +40,34 @@ class TaskBaker:
         self.connection = connection
         self.fields = fields
         self.memory_bytes = memory_bytes
-        self.refs = {}       # inputs hash → ObjectRef of its bake task
+        self.refs = {}       # inputs hash → ObjectRef of its bake (a task's result, or put from here)
         self.labels = {}     # inputs hash → task label (the ledger's name of its attempts)
+        self.found = {}      # inputs hash → record of a bake found in this machine's cache
 
     def prefetch(self, inputs_list):
-        """Submit the bake of each inputs not submitted yet (returns at once)."""
+        """Submit the bake of each inputs not submitted or found yet (returns at once)."""
         for inputs in inputs_list:
             digest = inputs_hash(inputs)
-            if digest not in self.refs:
-                self.labels[digest] = f"bake sky {digest}"
-                self.refs[digest] = self.connection.submit("bake_sky", self.labels[digest], self.fields, inputs,
-                                                           memory_bytes=self.memory_bytes)
+            if digest in self.refs:
+                continue
+            with bake_cache.locked(paths.cache_dir("sky"), f"sky-{digest}"):
+                found = bake_sky_file(None, inputs=inputs, find_only=True)
+            if found is not None:
+                self.found[digest] = found
+                self.refs[digest] = self.connection.ray.put({
+                    "kind": "sky", "sky": common.jsonable(found),
+                    "files": bake_cache.pack(found["files"], data=not self.fields.get("cache_dir"))})
+                continue
+            self.labels[digest] = f"bake sky {digest}"
+            self.refs[digest] = self.connection.submit("bake_sky", self.labels[digest], self.fields, inputs,
+                                                       memory_bytes=self.memory_bytes)
 
     def bake(self, inputs):
         """The bake record of ``inputs`` with this machine's verified copy of its files (waits for the task)."""
         self.prefetch([inputs])
         digest = inputs_hash(inputs)
+        if digest in self.found:
+            return self.found[digest]
         ray = self.connection.ray
         try:
             result = ray.get(self.refs[digest])

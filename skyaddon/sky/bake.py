@@ -42,9 +42,10 @@ def baked_sky_record(scene):
     return _read_sidecar(os.path.splitext(path)[0] + ".json") if path else None
 
 
-def bake_sky_file(scene, progress=None, inputs=None):
+def bake_sky_file(scene, progress=None, inputs=None, find_only=False):
     """Bake (or reuse) the sky EXR for ``scene`` (or for ``inputs`` from :func:`.inputs.sky_inputs`);
-    returns the sidecar record + timings."""
+    returns the sidecar record + timings.  ``find_only``: None instead of a bake when the cache
+    holds no verified one."""
     t0 = time.perf_counter()
     inputs = sky_inputs(scene) if inputs is None else inputs
     digest = inputs_hash(inputs)
@@ -62,6 +63,8 @@ def bake_sky_file(scene, progress=None, inputs=None):
                 cache_note = f"cached {os.path.basename(exr_path)} not reused: its sun sidecar is unreadable; baked again"
         else:
             cache_note = f"cached {os.path.basename(exr_path)} not reused: {damaged}; baked again"
+    if record is None and find_only:
+        return None
     if record is not None:
         record["reused_cache"] = True
         timings["bake_s"] = 0.0
