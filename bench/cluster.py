@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/cluster.py                    # 6 frames at 240x150 (about 5 minutes on 2 cores)
     .venv/bin/python bench/cluster.py --frames 4 --width 160 --height 100
+    .venv/bin/python bench/cluster.py --quick             # 2 frames at 32x20, 1 sample: does it run
 
 Every configuration renders the same sun sweep of the default scene (clouds included) from a
 cold bake cache, in its own process, as a user would run it:
@@ -53,7 +54,11 @@ def main(argv=None):
     parser.add_argument("--width", type=int, default=240)
     parser.add_argument("--height", type=int, default=150)
     parser.add_argument("--samples", type=int, default=8)
+    parser.add_argument("--quick", action="store_true",
+                        help="2 frames at 32x20, 1 sample: checks that every configuration runs (no figure)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.frames, args.width, args.height, args.samples = 2, 32, 20, 1
     frames = f"12:2:{args.frames}"
     common = ["render", "--scene", "skyline-sunset", "--width", str(args.width), "--height", str(args.height),
               "--samples", str(args.samples), "--frames", frames]
