@@ -5,10 +5,10 @@ only), which the cluster runs join; every command line runs in its own process a
 it, each with a fresh Blender user folder (so its bake cache starts empty):
 
 1. the serial reference: ``python -m skyaddon render --frames 60,59,58,57,-19 --sky-tolerance
-   0.05`` (32×20, 2 samples, four tiny clouds): the time-lapse plan bakes three key skies,
-   interpolates one frame between two of them and bakes nothing for the night frame, which
-   keeps the exposure of the lit frame before it; its bakes go to a ``--cache`` folder, and the
-   assembled scene is saved (``--save-blend``);
+   0.05`` (32×20, 2 samples, a 32×16 sky, four tiny clouds): the time-lapse plan bakes three key
+   skies, interpolates one frame between two of them and bakes nothing for the night frame,
+   which keeps the exposure of the lit frame before it; its bakes go to a ``--cache`` folder, and
+   the assembled scene is saved (``--save-blend``);
 2. the same request on the cluster while this test kills worker processes with SIGKILL in the
    middle of their frames: the interpolated frame's worker once (Ray re-runs it on another
    worker and it completes), the night frame's worker on both of its attempts (it is reported
@@ -16,9 +16,10 @@ it, each with a fresh Blender user folder (so its bake cache starts empty):
 3. ``--resume``: only the night frame is rendered, with the same plan (its keys found in the
    cache, no bake task) and so the exposure of the lit frame before it;
 4. ``--resume`` again: nothing is rendered, no cluster starts, no file is touched;
-5. at the same time, the saved .blend (``--blend``) with tolerance 0 for a lit frame and a night
-   frame, one task at a time (``--threads-per-worker 2``), each worker process replaced after 2
-   tasks (``--tasks-per-worker``), its bakes in a ``--cache`` folder that the workers read and write.
+5. as soon as the serial run has saved it, beside 2 and 3 on the same head: the saved .blend
+   (``--blend``) with tolerance 0 for a lit frame and a night frame, one task at a time
+   (``--threads-per-worker 2``), each worker process replaced after 2 tasks
+   (``--tasks-per-worker``), its bakes in a ``--cache`` folder that the workers read and write.
 
 Cycles' sampling pattern depends only on the pixel, the sample and the seed, and each worker
 renders with one thread, so a frame rendered on any worker must equal the serial frame bit
@@ -46,7 +47,7 @@ pytestmark = [pytest.mark.blender, pytest.mark.render]
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--scene", "skyline-sunset", "--width", "32", "--height", "20", "--samples", "2",
-        "--sky-texture-width", "64", "--voxel-size", "80"]
+        "--sky-texture-width", "32", "--voxel-size", "80"]
 SWEEP = [*TINY, "--sky-tolerance", "0.05", "--frames", "60,59,58,57,-19"]
 KINDS = ["bake", "interpolate", "bake", "bake", "night"]
 NAMES = [f"skyline-sunset_f{i:03d}" for i in range(len(KINDS))]
@@ -98,14 +99,15 @@ def _title(pid):
         return ""
 
 
-def _run_killing(args, env, kills, workers_of, timeout=240):
+def _run_killing(args, env, kills, workers_of, timeout=240, meanwhile=lambda: None):
     """Run ``args``; SIGKILL each worker process (a descendant of ``workers_of``) that runs a frame
-    of ``kills``, 0.2 s into it."""
+    of ``kills``, 0.2 s into it.  ``meanwhile()`` is called every 50 ms until the kills are done."""
     process = _start(args, env)
     remaining = dict(kills)
     seen, killed = {}, []
     deadline = time.monotonic() + timeout
     while process.poll() is None and any(remaining.values()) and time.monotonic() < deadline:
+        meanwhile()
         now = time.monotonic()
         for pid in _descendants(workers_of):
             title = _title(pid)
@@ -211,17 +213,24 @@ def runs(tmp_path_factory, request):
     try:
         serial = _start([*SWEEP, "--out", root / "serial", "--cache", root / "serial-cache",
                          "--save-blend", root / "scene.blend"], _env(root, "serial"))
+        blend = []
+
+        def start_blend_once_saved():
+            # The saved scene's job joins the head as soon as the serial run has written it.
+            if not blend and serial.poll() is not None:
+                blend.append(_start([*BLEND, "--blend", root / "scene.blend", "--out", root / "blend-cluster",
+                                     "--cache", root / "blend-cache", "--cluster", head.address,
+                                     "--threads-per-worker", "2", "--tasks-per-worker", "2"], joined))
+
         head.wait_ready()
         killed_run, killed = _run_killing([*SWEEP, "--cluster", head.address, "--out", out], joined, KILLS,
-                                          head.process.pid)
+                                          head.process.pid, meanwhile=start_blend_once_saved)
         serial = _finish(serial)
+        start_blend_once_saved()
         snapshot = {name: (out / f"{name}.exr").stat() for name in NAMES if (out / f"{name}.exr").exists()}
         first_report = _report(killed_run, out)
-        blend_cluster = _start([*BLEND, "--blend", root / "scene.blend", "--out", root / "blend-cluster",
-                                "--cache", root / "blend-cache", "--cluster", head.address, "--threads-per-worker",
-                                "2", "--tasks-per-worker", "2"], joined)
         resumed = _run([*SWEEP, "--cluster", head.address, "--out", out, "--resume"], joined)
-        blend_cluster = _finish(blend_cluster)
+        blend_cluster = _finish(blend[0])
     finally:
         head.terminate()      # shuts down while the rest runs
     resumed_report = _report(resumed, out)
