@@ -4,7 +4,8 @@
 * ``--resume`` skips a frame only when its outputs are byte-for-byte what was recorded;
 * two processes that need the same bake at the same time bake it once (a lock), and a
   cache file is replaced only when it is missing or damaged, never while intact;
-* the progress line's ETA is remaining × elapsed / finished.
+* the progress line's ETA is remaining × elapsed / finished;
+* a worker whose ``--blend`` file is not the driver's (another version at the same path) refuses it.
 """
 import dataclasses
 import hashlib
@@ -29,7 +30,7 @@ def m():
     """The cluster modules as the loaded extension holds them (they import kernels.common)."""
     enable_addon()
     return types.SimpleNamespace(**{name: addon_module(f"skyaddon.cluster.{name}")
-                                    for name in ("bake_cache", "plan", "progress")})
+                                    for name in ("bake_cache", "plan", "progress", "frame_task")})
 
 VERSIONS = {"skyaddon": "0.1.0", "kernels": "0.1.0"}
 FIELDS = {"scene_name": "skyline-sunset", "quality": "preview", "width": 32, "height": 20, "samples": 2,
@@ -227,3 +228,20 @@ def test_a_bad_request_on_the_cluster_fails_like_a_serial_one_before_ray_starts(
     err = capsys.readouterr().err
     assert "unknown preset 'ultra'" in err and "Ray" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_worker_refuses_a_blend_file_that_is_not_the_drivers(m, tmp_path):
+    path = tmp_path / "shot.blend"
+    path.write_bytes(b"BLENDER-v500" + bytes(range(256)))
+    fields = {"blend_path": str(path)}
+    digest = m.plan.file_sha256(path)
+    m.frame_task.check_blend(fields, {"blend_sha256": digest})          # the driver's file: rendered
+    m.frame_task.check_blend({"blend_path": ""}, {})                    # no --blend: nothing to check
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 1                                                       # one bit of another version
+    path.write_bytes(bytes(data))
+    with pytest.raises(Exception, match=r"^--blend: .*shot\.blend on this machine is not the driver's file"):
+        m.frame_task.check_blend(fields, {"blend_sha256": digest})
+    # A file missing on this machine is left to the request's validation, which names --blend too.
+    path.unlink()
+    m.frame_task.check_blend(fields, {"blend_sha256": digest})

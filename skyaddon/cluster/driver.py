@@ -153,7 +153,7 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, task
                                        f"the largest node's {int(largest)} bytes of task memory")
                 sequence = _render(connection, request, validated, fields, scene, bool(request.clouds and built["clouds"]),
                                    frames, to_render, hashes, memory_bytes, records, parts, bakes_info, log,
-                                   lambda: report(False), json_path, parts_index)
+                                   lambda: report(False), json_path, parts_index, inputs)
                 if sequence is not None:
                     for index in sorted(records):
                         if records[index].get("status") == "done":
@@ -171,13 +171,14 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, task
 
 
 def _render(connection, request, validated, fields, scene, has_clouds, all_frames, frames, hashes, memory_bytes,
-            records, parts, bakes_info, log, partial_report, json_path, parts_index):
+            records, parts, bakes_info, log, partial_report, json_path, parts_index, inputs):
     """Submit the bakes and frames, collect them as they finish, write their files; returns the
-    sequence's :class:`..sky.time_lapse.TimeLapseSky` (None for a single frame)."""
+    sequence's :class:`..sky.time_lapse.TimeLapseSky` (None for a single frame).  ``inputs``: the
+    input files' hashes (``blend_sha256``), which every task checks its copy against."""
     clouds_key = "clouds-" + plan.request_hash(fields, plan.Frame(0, ""), {}, {})[:16]
     bake_refs, labels = {}, {}
     if has_clouds and len(frames) > 1:
-        first = dict(frames[0].to_dict(), clouds_key=clouds_key)
+        first = dict(frames[0].to_dict(), clouds_key=clouds_key, **inputs)
         bake_refs["clouds"] = connection.submit("bake_clouds", "bake clouds", fields, first, memory_bytes=memory_bytes)
         labels["clouds"] = "bake clouds"
     baker = sky_plan.TaskBaker(connection, fields, memory_bytes)
@@ -189,7 +190,7 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
     for frame in frames:
         extra, sky_refs = skies[frame.index]
         frame_dict = dict(frame.to_dict(), save_blend=bool(request.save_blend and frame.index == 0),
-                          clouds_key=clouds_key, **extra)
+                          clouds_key=clouds_key, **inputs, **extra)
         needs = ([bake_refs["clouds"]] if "clouds" in bake_refs else []) + sky_refs
         ref = connection.submit("render_frame", frame.name, fields, frame_dict, connection.threads, *needs,
                                 memory_bytes=memory_bytes)

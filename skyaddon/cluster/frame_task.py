@@ -15,6 +15,9 @@ and file bytes, so nothing here depends on a shared file system:
   the driver writes them into ``--out``.  A worker killed mid-frame therefore never leaves
   anything in ``--out``; its staging folder is removed by the next task on that machine.
 
+With ``--blend`` every machine opens the file at the same path, and a task refuses a file whose
+SHA-256 is not the driver's (:func:`check_blend`): a frame never renders another version of the scene.
+
 The frame is the serial pipeline's frame: the same request with the frame's sun set before
 the scene is built, so the same seed gives the same pixels.  A frame of a sequence gets its sky
 from the driver's plan (``frame["sky_job"]``, :meth:`..sky.time_lapse.TimeLapseSky.replay`): the key
@@ -33,7 +36,7 @@ from ...kernels import artefacts, common
 from .. import paths
 from ..sky import bake_sky_file, inputs_hash
 from ..sky.time_lapse import TimeLapseSky
-from ..pipeline import RenderRequest, validate
+from ..pipeline import PipelineError, RenderRequest, validate
 from ..pipeline.outputs import write_outputs
 from ..pipeline.run import (_Stages, bake_clouds as bake_clouds_stage, bake_sky as bake_sky_stage, build,
                             camera_parameters, render, scene_needs_report, setup_render)
@@ -77,7 +80,23 @@ class _Staging:
         return False
 
 
+def check_blend(request_fields, frame):
+    """A worker renders the driver's ``--blend`` file, not another version of it at the same path.
+
+    ``frame["blend_sha256"]`` is the SHA-256 the driver read (and hashed into the request hash);
+    a missing file is left to :func:`..pipeline.validate`, which names ``--blend``.
+    """
+    expected, path = frame.get("blend_sha256"), request_fields.get("blend_path")
+    if not expected or not path or not os.path.isfile(path):
+        return
+    got = artefacts.file_sha256(path)
+    if got != expected:
+        raise PipelineError(f"--blend: {path} on this machine is not the driver's file (SHA-256 {got[:12]}, "
+                            f"the driver's {expected[:12]}); give every machine the same file at the same path")
+
+
 def _prepared_scene(request_fields, frame, staging):
+    check_blend(request_fields, frame)
     stages = _Stages(_quiet)
     request = _request(request_fields, frame, staging)
     plan = stages.run("validate", validate, request)
