@@ -27,7 +27,8 @@ sampling noise seen through the air (T·(off A − off B)), RMS/√2 over the lu
 the render's process CPU seconds (all threads; wall time is unreliable on the shared
 machine), best of two, against the render without air.  The default scene (skyline-sunset
 at the preview level's settings) is rendered with and without the compositor method,
-alternating, to give the overhead the goal limits (≤ 15 %).
+alternating, to give the overhead the goal limits (≤ 15 %), and the same at the final
+level's samples and bounces (at a quarter of its width: the cost is per pixel and sample).
 """
 import argparse
 import importlib
@@ -148,14 +149,15 @@ def measure_cards(quick, scratch, with_volume=False):
     return rows
 
 
-def measure_default_scene(width, height, repeats, scratch):
-    """(off CPU s, on CPU s, off wall s, on wall s, decision) for skyline-sunset at the preview
-    level's settings, the two alternating ``repeats`` times (best of each)."""
+def measure_default_scene(width, height, repeats, scratch, quality="preview"):
+    """({"off": (CPU s, wall s), "on": (CPU s, wall s)}, decision) for skyline-sunset at the
+    ``quality`` level's settings and ``width`` × ``height``, the two alternating ``repeats``
+    times (best of each)."""
     from skyaddon.batch_render import load_extension
     root = load_extension()
     pipeline = importlib.import_module(root.__name__ + ".skyaddon.pipeline")
     aerial_scene = importlib.import_module(root.__name__ + ".skyaddon.aerial.scene")
-    request = pipeline.RenderRequest(scene_name="skyline-sunset", quality="preview", out_dir=scratch,
+    request = pipeline.RenderRequest(scene_name="skyline-sunset", quality=quality, out_dir=scratch,
                                      width=width, height=height)
     plan = pipeline.validate(request)
     scene, _built = pipeline.build(request, plan)
@@ -196,28 +198,40 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--doc", action="store_true")
     parser.add_argument("--scene-size", default="960x600", help="default-scene render size (preview: 960x600)")
+    parser.add_argument("--final-size", default="480x300",
+                        help="default-scene size at the final level's samples and bounces (final: 1920x1200; "
+                             "the overhead is per sample and per pixel, so a quarter of the width measures it)")
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--scene-only", action="store_true", help="only the default scene (no card test)")
     parser.add_argument("--with-volume", action="store_true",
                         help="also the participating medium (its card errors are not trustworthy: see the doc)")
     args = parser.parse_args(argv)
     scratch = tempfile.mkdtemp(prefix="skyaddon-bench-aerial-")
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    rows = measure_cards(args.quick, scratch, args.with_volume)
-    print(f"Card test, {WIDTH}×{HEIGHT}, {SAMPLES} samples (load {load}):\n")
-    print(_table(rows))
-    scene_line = ""
+    rows = [] if args.scene_only else measure_cards(args.quick, scratch, args.with_volume)
+    if rows:
+        print(f"Card test, {WIDTH}×{HEIGHT}, {SAMPLES} samples (load {load}):\n")
+        print(_table(rows))
+    lines = []
     if not args.quick:
-        width, height = (int(v) for v in args.scene_size.split("x"))
-        best, decision = measure_default_scene(width, height, args.repeats, scratch)
-        (off_cpu, off_wall), (on_cpu, on_wall) = best["off"], best["on"]
-        scene_line = (f"skyline-sunset at {width}×{height}, preview settings (16 samples, denoised), best of "
-                      f"{args.repeats}: render {off_cpu:.1f} s CPU / {off_wall:.1f} s wall without air, "
-                      f"{on_cpu:.1f} s / {on_wall:.1f} s with the compositor method: "
-                      f"{100 * (on_cpu / off_cpu - 1):+.1f} % CPU, {100 * (on_wall / off_wall - 1):+.1f} % wall; "
-                      f"setting it up {decision['seconds']:.1f} s (decision, table, images, materials); "
-                      f"load {', '.join(f'{v:.1f}' for v in os.getloadavg())}.")
-        print("\n" + scene_line)
+        for quality, size, settings in (("preview", args.scene_size, "16 samples, 24 volume bounces, denoised"),
+                                        ("final", args.final_size, "64 samples, 64 volume bounces, denoised")):
+            width, height = (int(v) for v in size.split("x"))
+            before = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+            best, decision = measure_default_scene(width, height, args.repeats, scratch, quality)
+            (off_cpu, off_wall), (on_cpu, on_wall) = best["off"], best["on"]
+            lines.append(f"- skyline-sunset at {width}×{height}, {quality} settings ({settings}), best of "
+                         f"{args.repeats}: render {off_cpu:.1f} s CPU / {off_wall:.1f} s wall without air, "
+                         f"{on_cpu:.1f} s / {on_wall:.1f} s with it (AUTO: on, haze {decision['haze']:.2f}, "
+                         f"farthest {decision['farthest_m'] / 1000:.1f} km, {decision['clouds_hazed']} clouds hazed): "
+                         f"{100 * (on_cpu / off_cpu - 1):+.1f} % CPU, {100 * (on_wall / off_wall - 1):+.1f} % wall; "
+                         f"setting it up {decision['seconds']:.1f} s (decision, table, images, materials); "
+                         f"load {before} before, {', '.join(f'{v:.1f}' for v in os.getloadavg())} after.")
+            print("\n" + lines[-1], flush=True)
+    scene_line = "\n".join(lines)
     if args.doc:
+        if not rows or not lines:
+            parser.error("--doc: needs the full run (no --quick, no --scene-only)")
         _write_doc(rows, scene_line, load)
 
 
@@ -227,13 +241,16 @@ CHOICE = """### The choice: the compositor (with the clouds in their own materia
   both suns (the goal is 3 %); what remains is the table's interpolation (docs/NUMERICS.md)
   and float32.  The shells are exact per sample too but carry the coarser distance model of
   K homogeneous shells: 0.9 % (K = 8) at a 30° sun, 2.7–3.7 % at 3°.
-- **Time.** The compositor adds nothing measurable to the card renders (a per-pixel node
-  graph after the render) and its setup (probe, table, images) takes 0.5–2 s; the shells
-  add +400–900 %: every camera ray crosses 2K volume boundaries and, the camera being
-  inside a volume, Cycles initialises a volume stack for every camera sample by tracing
-  through all of them.  On the default scene the whole method costs the figure above,
-  almost all of it in the clouds' hazed material (camera rays evaluate the haze at every
-  ray-marching step inside a cloud); the compositor alone costs about 1.5 %.
+- **Time.** The compositor adds at most about 0.3 s to a 1.3 s card render (a per-pixel
+  node graph after the render; −4 % to +23 % over runs at load 8–12, within the timing
+  noise) and its setup (probe, table, images) takes 0.5–2 s; the shells add +400–1000 %:
+  every camera ray crosses 2K volume boundaries and, the camera being inside a volume,
+  Cycles initialises a volume stack for every camera sample by tracing through all of
+  them.  On the default scene the whole method costs the figures above in CPU seconds
+  (the work; wall seconds on the shared 2-core machine follow its load, which changed
+  between the renders), almost all of it in the clouds' hazed material (camera rays
+  evaluate the haze at every ray-marching step inside a cloud, three lookups in the
+  cloud's slice of the table); the compositor alone costs about 1.5 %.
 - **Noise.** The compositor adds 0.2–0.4 % of the cards' luminance (the Position of a
   pixel's first sample moves with the seed), the shells up to 2 % (absorption and emission
   only, no scattering to sample).
@@ -262,7 +279,7 @@ def _write_doc(rows, scene_line, load):
     if SECTION in text:
         start = text.index(SECTION)
         end = text.find("\n## ", start + 1)
-        text = text[:start] + "{section}" + (text[end:] if end >= 0 else "\n")
+        text = text[:start] + "{section}" + (text[end:] if end >= 0 else "")
     else:
         text = text.rstrip("\n") + "\n\n{section}\n"
     section = (f"{SECTION}\n\nWritten by `bench/aerial_cycles.py --doc` (load {load}; the method choice and "

@@ -190,3 +190,21 @@ def test_render_quality_shows_the_measured_cost_and_the_scene_needs(scene):
         assert any(label.startswith("Texture ") and "(camera and resolution)" in label for label in labels)
         assert any("wavelengths" in label and "measured error" in label for label in labels)
         assert any(label.startswith("Voxel ") and label.endswith("m (about one pixel)") for label in labels)
+
+
+def test_aerial_perspective_is_in_the_panel_with_its_tolerance_and_state(scene):
+    """Auto | On | Off in the Render Quality section; the tolerance only for Auto; the last
+    decision (Setup Render) as a label."""
+    settings = scene.skyaddon
+    drawn = {}
+    for mode in ("AUTO", "ON", "OFF"):
+        settings.aerial_perspective = mode
+        records = _draw_all(bpy.context)
+        drawn[mode] = {p for r in records.values() for _, p in r["props"]}
+    assert all("aerial_perspective" in props for props in drawn.values())
+    assert "aerial_tolerance" in drawn["AUTO"]
+    assert "aerial_tolerance" not in drawn["ON"] and "aerial_tolerance" not in drawn["OFF"]
+    settings.aerial_perspective = "AUTO"
+    assert bpy.ops.skyaddon.setup_render() == {"FINISHED"}
+    labels = [label for r in _draw_all(bpy.context).values() for label in r["labels"]]
+    assert "Off: the scene has no camera" in labels, labels

@@ -182,3 +182,26 @@ def test_a_cloud_twenty_km_away_is_hazed_and_its_dark_side_is_not_black(tmp_path
     assert np.all(luminance(on[cloud]) > 0.8 * floor), (luminance(on[cloud]).min(), floor.min())
     darkest = np.argmin(luminance(off[cloud]))
     assert luminance(on[cloud])[darkest] > luminance(off[cloud])[darkest]
+
+
+def test_setup_render_follows_the_panels_on_and_off_and_removes_what_it_made():
+    enable_addon()
+    scene, _grey, _cards = card_scene(30.0, 32, 20, 1)
+    settings = scene.skyaddon
+    role = addon_module("skyaddon.properties").ROLE_KEY
+    ours = lambda: [i.name for i in bpy.data.images if str(i.get(role, "")).startswith("aerial_")]
+
+    def compositor_role():
+        group = scene.compositing_node_group
+        return None if group is None else group.get(role)
+
+    settings.aerial_perspective = "OFF"
+    assert bpy.ops.skyaddon.setup_render() == {"FINISHED"}
+    assert compositor_role() is None and settings.aerial_state.startswith("Off") and not ours()
+    settings.aerial_perspective = "ON"
+    assert bpy.ops.skyaddon.setup_render() == {"FINISHED"}
+    assert compositor_role() == "aerial_compositor" and settings.aerial_state.startswith("On: ")
+    assert ours()
+    settings.aerial_perspective = "OFF"
+    assert bpy.ops.skyaddon.setup_render() == {"FINISHED"}
+    assert compositor_role() is None and settings.aerial_state.startswith("Off") and not ours(), ours()

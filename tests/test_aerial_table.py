@@ -101,3 +101,83 @@ def test_bad_table_arguments_are_refused_naming_them(kwargs, message):
     with pytest.raises(ValueError) as caught:
         aerial_table.camera_table(EARTH, WAVELENGTHS, altitude, sky.sun_direction(10, 0), far, **arguments)
     assert str(caught.value).startswith(message)
+
+
+def _slice_lookup(table, azimuth_rad, views, distances, samples=128):
+    """What a cloud's material computes (skyaddon.aerial.nodes.haze_along) from the table's
+    slice along ``azimuth_rad``: −ln T and the phase-free parts bilinear on the image grid of
+    latitude rows (uniform in v) × ``samples`` distances uniform in (d/D)^(1/p), each species
+    times its exact phase at the point's own direction."""
+    transmittance, parts = table.slice(azimuth_rad, samples)
+    rows = transmittance.shape[0]
+    y = aerial_table.v_of(np.arcsin(np.clip(views[:, 2], -1.0, 1.0))) * (rows - 1)
+    exponent = math.log(table.distances_m[1] / table.distances_m[-1]) / math.log(1.0 / table.shape[2])
+    x = np.minimum(np.asarray(distances) / table.max_distance_m, 1.0) ** (1.0 / exponent) * (samples - 1)
+    i = np.clip(np.floor(y).astype(int), 0, rows - 2)[:, None]
+    j = np.clip(np.floor(x).astype(int), 0, samples - 2)[None, :]
+    fy, fx = (y[:, None] - i), (x[None, :] - j)
+
+    def image(array):
+        extra = (None,) * (array.ndim - 2)
+        weight = lambda w: w[(...,) + extra]
+        return (array[i, j] * weight((1 - fy) * (1 - fx)) + array[i, j + 1] * weight((1 - fy) * fx)
+                + array[i + 1, j] * weight(fy * (1 - fx)) + array[i + 1, j + 1] * weight(fy * fx))
+
+    depth = image(-np.log(np.maximum(transmittance, 1e-30)))
+    part = image(parts)
+    cos_gamma = np.clip(views @ table.sun_dir, -1.0, 1.0)
+    radiance = part[:, :, len(table.phases):].sum(axis=2)
+    for s, phase in enumerate(table.phases):
+        radiance = radiance + phase(cos_gamma)[:, None, None] * part[:, :, s]
+    return np.exp(-depth), radiance
+
+
+def test_a_clouds_slice_of_the_table_is_within_two_percent_of_the_exact_integral(case):
+    """A cloud's material reads the table along the azimuth of the cloud's centre: points of
+    the cloud up to 5° of azimuth away (the default scene's clouds span ±3.3–4.4°), 0–15° up, 1–35 km
+    away, as bright as 0.1× and 1× the far horizon haze: |Δ(T·L + L_in)| per channel over the
+    composite's luminance against the kernel's exact integral.  Measured 1.1 % at a 3° sun
+    and 0.2 % at 30° (docs/NUMERICS.md); on the slice's own azimuth the distance resampling
+    adds at most 0.15 % to the table's own error."""
+    sun, table = case
+    rng = np.random.default_rng(9)
+    luminance = colour_space.luminance_weights()
+    distances = np.array([1000.0, 3000.0, 8000.0, 15000.0, 25000.0, 35000.0])
+    far = aerial.aerial_perspective(EARTH, WAVELENGTHS, CAMERA, [[1.0, 0.0, 0.0]], [np.inf], sun).inscattered_rgb
+    worst = 0.0
+    for centre in np.radians([0.0, 78.0, 168.0, 258.0, 300.0]):
+        azimuth = centre + np.radians(rng.uniform(-5.0, 5.0, 24))
+        elevation = np.radians(rng.uniform(0.0, 15.0, 24))
+        views = np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                          np.sin(elevation)], axis=1)
+        valid = CAMERA[2] + distances[None, :] * np.sin(elevation)[:, None] < 4000.0
+        exact = aerial.aerial_perspective(EARTH, WAVELENGTHS, CAMERA, views, distances, sun)
+        transmittance, radiance = _slice_lookup(table, centre, views, distances)
+        for scale in (0.1, 1.0):
+            card = scale * far[0, 0]
+            reference = exact.transmittance_rgb * card + exact.inscattered_rgb
+            error = np.abs(transmittance * card + radiance - reference).max(axis=-1) / (reference @ luminance)
+            worst = max(worst, error[valid].max())
+    assert worst < 0.02, worst
+    # The same arithmetic on the slice's own azimuth is the table's lookup, resampled in distance.
+    views = np.array([[math.cos(e) * math.cos(1.0), math.cos(e) * math.sin(1.0), math.sin(e)]
+                      for e in np.radians([0.0, 0.7, 3.0, 12.0, 40.0])])
+    slice_t, slice_l = _slice_lookup(table, 1.0, views, distances)
+    table_t, table_l = table.lookup(views, distances)
+    reference = table_t * 0.1 * far[0, 0] + table_l
+    error = np.abs(slice_t * 0.1 * far[0, 0] + slice_l - reference).max(axis=-1) / (reference @ luminance)
+    assert error.max() < 0.003, error.max()
+
+
+@pytest.mark.parametrize("distances, message", [
+    ([100.0, -1.0], "distances_m: must be >= 0 metres, got -1"),
+    ([np.nan], "distances_m: must not be NaN"),
+])
+def test_a_lookup_refuses_a_negative_or_nan_distance_naming_it(case, distances, message):
+    _, table = case
+    with pytest.raises(ValueError) as caught:
+        table.lookup([[1.0, 0.0, 0.0]], distances)
+    assert str(caught.value) == message
+    with pytest.raises(ValueError) as caught:
+        table.lookup_parts([[1.0, 0.0, 0.0]], distances)
+    assert str(caught.value) == message
