@@ -64,22 +64,31 @@ def clear(scene):
             bpy.data.images.remove(image)
 
 
-def cloud_haze(scene, volume_object):
-    """What the material of the cloud ``volume_object`` needs to be seen through the air
-    ({layout, camera_m, slice, phases}: the table along the cloud's azimuth), or None when the
-    scene has no aerial perspective, or this cloud no slice yet (a plain material until the
-    next Setup Render)."""
+def cloud_haze(scene, volume_object=None):
+    """What the material of the cloud ``volume_object`` needs to be seen through the air, or
+    None when the scene has no aerial perspective (or its images are gone).
+
+    A cloud with its own slice (``SLICE_KEY``, set when aerial perspective is set up) gets
+    {layout, camera_m, slice, phases}: the table along its azimuth.  Any other — a cloud
+    field's clouds, which share one material per medium across many azimuths, a cloud baked
+    after the last set-up, or ``volume_object`` None — gets {layout, camera_m, atlas, phases}:
+    the whole camera table, as the compositor reads it."""
     text = scene.get(STATE_KEY) if scene is not None else None
-    name = volume_object.get(SLICE_KEY) if volume_object is not None else None
-    if not text or not name:
+    if not text:
         return None
-    image = bpy.data.images.get(name)
     phases = properties.find_role(bpy.data.images, PHASE_ROLE)
-    if image is None or image.get(properties.ROLE_KEY) != SLICE_ROLE or phases is None:
+    if phases is None:
         return None
     try:
         data = json.loads(text)
-        return {"layout": data["slice_layout"], "camera_m": tuple(data["camera_m"]), "slice": image,
-                "phases": phases}
+        camera = tuple(data["camera_m"])
+        name = volume_object.get(SLICE_KEY) if volume_object is not None else None
+        image = bpy.data.images.get(name) if name else None
+        if image is not None and image.get(properties.ROLE_KEY) == SLICE_ROLE and data.get("slice_layout"):
+            return {"layout": data["slice_layout"], "camera_m": camera, "slice": image, "phases": phases}
+        atlas = properties.find_role(bpy.data.images, ATLAS_ROLE)
+        if atlas is None:
+            return None
+        return {"layout": data["layout"], "camera_m": camera, "atlas": atlas, "phases": phases}
     except (ValueError, KeyError, TypeError):
         return None

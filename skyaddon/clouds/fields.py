@@ -32,6 +32,7 @@ from ...kernels import artefacts, common
 from ...kernels.clouds import CloudMedium, cloud_types, field_bake, population
 from ...kernels.clouds.visibility import PinholeCamera
 from .. import convert, paths, properties, ranges
+from ..aerial.state import cloud_haze
 from .grids import check_grids_load
 from .materials import FIELD_VOLUME_ROLE, MATERIAL_ROLE, _build_material, _sky_lighting
 from .proxies import _clouds_collection, _update_matrices, add_cloud_from_description
@@ -199,9 +200,10 @@ def _material_for(medium, settings, scene, materials):
             found[properties.ROLE_KEY] = MATERIAL_ROLE
             found["skyaddon_medium"] = key
         sun_rgb, sky_y = _sky_lighting(scene)
-        # Aerial perspective hazes a cloud through a slice of the table along its own azimuth
-        # (..aerial.scene); a field's clouds share a material per medium, so none here.
-        _build_material(found, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y, None)
+        # A field's clouds share a material per medium across many azimuths: aerial
+        # perspective hazes it from the whole camera table (..aerial.state.cloud_haze).
+        _build_material(found, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y,
+                        cloud_haze(scene))
         materials[key] = found
     return materials[key]
 

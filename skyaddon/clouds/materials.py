@@ -170,8 +170,10 @@ def _build_material(material, medium, phase, emissive, sun_rgb=(0, 0, 0), sky_y=
 
     ``haze``: the cloud's aerial perspective (:func:`..aerial.cloud_haze`), or None.  With it,
     camera rays see the cloud through the air in front of each of its points (the haze of
-    :func:`..aerial.nodes.haze_along` at the point) and every other ray the plain cloud: a Mix Shader on
-    Is Camera Ray, so lighting paths never evaluate the lookups.
+    :func:`..aerial.nodes.haze_along` at the point, from the cloud's slice of the table, or of
+    :func:`..aerial.nodes.haze`, from the whole table, for a material that clouds at many
+    azimuths share) and every other ray the plain cloud: a Mix Shader on Is Camera Ray, so
+    lighting paths never evaluate the lookups.
     """
     tree = material.node_tree
     tree.nodes.clear()
@@ -191,8 +193,12 @@ def _build_material(material, medium, phase, emissive, sun_rgb=(0, 0, 0), sky_y=
                                       None, None)
         graph = aerial_nodes.Graph(tree, aerial_nodes.shader_texture)
         position = tree.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
-        transmittance, inscatter = aerial_nodes.haze_along(graph, position, haze["camera_m"], haze["layout"],
-                                                           haze["slice"], haze["phases"])
+        if "slice" in haze:
+            transmittance, inscatter = aerial_nodes.haze_along(graph, position, haze["camera_m"], haze["layout"],
+                                                               haze["slice"], haze["phases"])
+        else:
+            transmittance, inscatter = aerial_nodes.haze(graph, position, haze["camera_m"], haze["layout"],
+                                                         haze["atlas"], haze["phases"])
         hazed = _coefficients_shader(tree, density.outputs["Fac"], medium, phase, emissive, sun_rgb, sky_y,
                                      transmittance, inscatter)
         light_path = tree.nodes.new("ShaderNodeLightPath")
