@@ -160,8 +160,28 @@ def _free_port():
         return probe.getsockname()[1]
 
 
+# Kills the head's process group (Ray's GCS, raylet and agents) if the test process dies
+# without stopping it (killed by a timeout, say); exits once the head is gone.
+WATCHDOG = """
+import os, shutil, signal, sys, time
+group, parent, temp = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+while os.getppid() == parent:
+    time.sleep(0.5)
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        sys.exit(0)
+try:
+    os.killpg(group, signal.SIGKILL)
+except ProcessLookupError:
+    pass
+shutil.rmtree(temp, ignore_errors=True)
+"""
+
+
 class _Head:
-    """``ray start --head --block`` on the loopback address, in its own process group."""
+    """``ray start --head --block`` on the loopback address, in its own process group, with a
+    watchdog (in a session of its own) that kills the group if this process dies first."""
 
     def __init__(self, env):
         self.port = _free_port()
@@ -171,6 +191,9 @@ class _Head:
             [ray, "start", "--head", "--block", "--node-ip-address", "127.0.0.1", "--port", str(self.port),
              "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats", "--temp-dir", self.temp],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        self.watchdog = subprocess.Popen(
+            [sys.executable, "-c", WATCHDOG, str(self.process.pid), str(os.getpid()), self.temp],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         self.address = f"127.0.0.1:{self.port}"
 
     def wait_ready(self, timeout=120):
@@ -200,6 +223,7 @@ class _Head:
         except ProcessLookupError:
             pass
         self.process.wait(timeout=10)
+        self.watchdog.wait(timeout=10)        # it sees the group gone within 0.5 s
         shutil.rmtree(self.temp, ignore_errors=True)
 
 
