@@ -168,10 +168,14 @@ def measure_default_scene(width, height, repeats, scratch, quality="preview"):
     run.setup_render(scene, request, plan, bool(clouds))
     timings = {"off": [], "on": []}
     decision = None
+    aerial_scene._TABLES.clear()      # the first set-up builds the camera table, as a fresh run does
     for _ in range(repeats):
         for mode in ("OFF", "ON"):
+            started = time.process_time()
             found = aerial_scene.apply_aerial_perspective(scene, mode)
-            decision = found if mode == "ON" else decision
+            if mode == "ON":
+                found["cpu_seconds"] = time.process_time() - started
+                decision = decision or found
             wall = time.perf_counter()
             cpu = time.process_time()
             bpy.ops.render.render(write_still=False, scene=scene.name)
@@ -225,7 +229,9 @@ def main(argv=None):
                          f"{on_cpu:.1f} s / {on_wall:.1f} s with it (AUTO: on, haze {decision['haze']:.2f}, "
                          f"farthest {decision['farthest_m'] / 1000:.1f} km, {decision['clouds_hazed']} clouds hazed): "
                          f"{100 * (on_cpu / off_cpu - 1):+.1f} % CPU, {100 * (on_wall / off_wall - 1):+.1f} % wall; "
-                         f"setting it up {decision['seconds']:.1f} s (decision, table, images, materials); "
+                         f"setting it up (decision, camera table, images, materials) the first time "
+                         f"{decision['seconds']:.1f} s wall / {decision['cpu_seconds']:.1f} s CPU, "
+                         f"{100 * ((on_cpu + decision['cpu_seconds']) / off_cpu - 1):+.1f} % CPU with it; "
                          f"load {before} before, {', '.join(f'{v:.1f}' for v in os.getloadavg())} after.")
             print("\n" + lines[-1], flush=True)
     scene_line = "\n".join(lines)

@@ -181,3 +181,33 @@ def test_a_lookup_refuses_a_negative_or_nan_distance_naming_it(case, distances, 
     with pytest.raises(ValueError) as caught:
         table.lookup_parts([[1.0, 0.0, 0.0]], distances)
     assert str(caught.value) == message
+
+
+@pytest.mark.parametrize("sun_elevation", [3.0, 30.0])
+def test_with_multiple_scattering_the_table_is_within_one_and_a_half_percent(sun_elevation):
+    """The sky's multiple scattering in the air ("accurate", as the quality levels use it): its
+    source bends at its own azimuth nodes (uniform on [0, π]), which the table's default
+    columns include.  Same views and measure as above; measured 0.43 % at a 3° sun with 25
+    columns against 4.9 % with 24."""
+    from kernels.sky import ms_grid
+    assert (aerial_table.DEFAULT_COLUMNS - 1) % (ms_grid.TableSize().azimuth - 1) == 0
+    sun = sky.sun_direction(sun_elevation, 258.0)
+    table = aerial_table.camera_table(EARTH, WAVELENGTHS, CAMERA[2], sun, FAR, multiple_scattering="accurate")
+    rng = np.random.default_rng(5)
+    azimuth = rng.uniform(0.0, 2 * np.pi, 240)
+    elevation = np.radians(np.concatenate([rng.uniform(-0.5, 4.0, 120), rng.uniform(-0.5, 60.0, 120)]))
+    views = np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                      np.sin(elevation)], axis=1)
+    distances = np.array([150.0, 600.0, 1500.0, 4000.0, 9000.0, 16000.0, 25000.0, 35000.0])
+    height = CAMERA[2] + distances[None, :] * np.sin(elevation)[:, None]
+    ground = np.where(elevation < 0, CAMERA[2] / np.maximum(-np.sin(elevation), 1e-12), np.inf)
+    valid = (height < 4000.0) & (distances[None, :] < ground[:, None])
+    exact = aerial.aerial_perspective(EARTH, WAVELENGTHS, CAMERA, views, distances, sun,
+                                      multiple_scattering="accurate")
+    transmittance, radiance = table.lookup(views, distances)
+    luminance = colour_space.luminance_weights()
+    for scale in (0.1, 1.0):
+        card = scale * exact.inscattered_rgb[:, -1].mean()
+        reference = exact.transmittance_rgb * card + exact.inscattered_rgb
+        error = np.abs(transmittance * card + radiance - reference).max(axis=-1) / (reference @ luminance)
+        assert error[valid].max() < 0.015, error[valid].max()
