@@ -106,7 +106,7 @@ def measure_cards(quick, scratch, with_volume=False):
                 aerial_scene.apply_aerial_perspective(scene, "OFF")
                 table = aerial_table.camera_table(atmosphere, wavelengths, CAMERA[2], sun, 1.25 * max(DISTANCES),
                                                   shells=int(method.split()[1]) if method.startswith("shells") else 16,
-                                                  rows=64, columns=24)
+                                                  rows=64, multiple_scattering=multiple)
                 atlas_array, layout = aerial_shells.atlas_pixels(table)
                 if method.startswith("shells"):
                     _objects, atlas, phases, layout = aerial_shells.build_shells(scene, table, CAMERA)
