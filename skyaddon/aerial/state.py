@@ -3,7 +3,8 @@ layout, recorded on the scene so that every cloud material rebuilt later (Bake C
 Setup Render, the emissive switch) gets the same haze (:func:`cloud_haze`).
 
 Each cloud gets its own slice of the table along its azimuth (an image named on the cloud's
-Volume object, ``SLICE_KEY``).  Images and the compositor group are the add-on's data-blocks, recognised by their role
+Volume object, ``SLICE_KEY``); a cloud field's shared materials read the whole table.  Images
+and the compositor group are the add-on's data-blocks, recognised by their role
 (``properties.ROLE_KEY``), never by name.
 """
 import json
