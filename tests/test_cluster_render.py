@@ -2,7 +2,8 @@
 
 One Ray head for the whole module (``ray start --head``, 2 CPUs, token authentication, loopback
 only), which the cluster runs join; every command line runs in its own process as a user runs
-it, each with a fresh Blender user folder (so its bake cache starts empty):
+it, each with a fresh Blender user folder (so its bake cache starts empty), and the head's
+worker processes with one of their own, as if on another machine:
 
 1. the serial reference: ``python -m skyaddon render --frames 60,59,58,57,-19 --sky-tolerance
    0.05`` (32×20, 2 samples, a 32×16 sky, four tiny clouds): the time-lapse plan bakes three key
@@ -230,18 +231,21 @@ class _Head:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, request):
     root = tmp_path_factory.mktemp("cluster")
-    joined = dict(_env(root, "cluster"), RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32))
+    token = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    # The drivers and the head's workers have Blender user folders (bake caches) of their own,
+    # as on different machines: a bake reaches the other side only through the object store.
+    joined = dict(_env(root, "cluster"), **token)
     out = root / "cluster"
-    head = _Head(joined)      # starts while the serial run renders
+    head = _Head(dict(_env(root, "workers"), **token))      # starts while the serial run renders
     request.addfinalizer(head.stop)
     try:
-        serial = _start([*SWEEP, "--out", root / "serial", "--cache", root / "serial-cache",
-                         "--save-blend", root / "scene.blend"], _env(root, "serial"))
+        serial_process = _start([*SWEEP, "--out", root / "serial", "--cache", root / "serial-cache",
+                                 "--save-blend", root / "scene.blend"], _env(root, "serial"))
         blend = []
 
         def start_blend_once_saved():
             # The saved scene's job joins the head as soon as the serial run has written it.
-            if not blend and serial.poll() is not None:
+            if not blend and serial_process.poll() is not None:
                 blend.append(_start([*BLEND, "--blend", root / "scene.blend", "--out", root / "blend-cluster",
                                      "--cache", root / "blend-cache", "--cluster", head.address,
                                      "--threads-per-worker", "2", "--tasks-per-worker", "2"], joined))
@@ -249,7 +253,7 @@ def runs(tmp_path_factory, request):
         head.wait_ready()
         killed_run, killed = _run_killing([*SWEEP, "--cluster", head.address, "--out", out], joined, KILLS,
                                           head.process.pid, meanwhile=start_blend_once_saved)
-        serial = _finish(serial)
+        serial = _finish(serial_process)
         start_blend_once_saved()
         snapshot = {name: (out / f"{name}.exr").stat() for name in NAMES if (out / f"{name}.exr").exists()}
         first_report = _report(killed_run, out)
@@ -390,8 +394,12 @@ def test_the_serial_plans_bakes_are_made_once_each_and_fetched_by_the_frames(run
     assert sorted(b["bake"] for b in bakes) == sorted(["clouds"] + [f"sky-{key}" for key in keys])
     for bake in bakes:
         assert bake["attempts"] == 1 and bake["worker"]["pid"] > 0     # one task, one worker
-    # The cluster's cache holds exactly the serial plan's bakes: no frame baked a sky of its own.
-    assert _key_bakes(runs["root"] / "blender-cluster") == _cached(runs["root"] / "serial-cache", "sky", ".exr")
+    # The workers' cache holds exactly the serial plan's bakes: no frame baked a sky of its own;
+    # and the driver's cache, where nothing bakes, holds them too: installed from the bytes
+    # the bake tasks returned through the object store, verified.
+    serial_keys = _cached(runs["root"] / "serial-cache", "sky", ".exr")
+    assert _key_bakes(runs["root"] / "blender-workers") == serial_keys
+    assert _key_bakes(runs["root"] / "blender-cluster") == serial_keys
     # Four clouds: each VDB travels with its checksum (kernels.artefacts), so the other
     # workers' caches verify it before reuse.
     clouds = next(b for b in bakes if b["bake"] == "clouds")
@@ -441,7 +449,7 @@ def test_cache_folder_holds_the_bakes_by_content_hash(runs):
     assert _cached(root / "blend-cache", "sky", ".exr") == [sky]
     assert all(os.path.dirname(c["path"]) == str(root / "blend-cache" / "clouds") for c in report["clouds"])
     assert os.path.dirname(report["frames"][0]["sky"]["image_path"]) == str(root / "blend-cache" / "sky")
-    assert sky not in _key_bakes(root / "blender-cluster")
+    assert sky not in _key_bakes(root / "blender-workers") and sky not in _key_bakes(root / "blender-cluster")
 
 
 def test_a_blend_file_reaching_the_night_one_task_at_a_time_with_workers_replaced(runs):

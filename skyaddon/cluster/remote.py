@@ -6,7 +6,8 @@ therefore imports nothing of the add-on: :mod:`.engine` registers it with Ray's 
 *by value*, so a worker can unpickle :func:`run_in_worker` before any add-on code exists in
 it.  The first task in a process loads the add-on as a real extension with the same loader
 ``python -m skyaddon`` uses (``skyaddon/batch_render.py``, read from the add-on folder
-``SKYADDON_WORKER_ROOT`` or, by default, the driver's), then calls
+``SKYADDON_WORKER_ROOT`` or, by default, the driver's; one process of a machine at a time, as
+enabling it syncs its bundled wheels into the user folder), then calls
 ``<extension>.skyaddon.cluster.frame_task.<entry>``; later tasks reuse the loaded add-on.
 
 :class:`Ledger` is a tiny actor that records which worker started which task and when, so
@@ -25,6 +26,22 @@ def worker_identity():
     context = ray.get_runtime_context()
     return {"host": socket.gethostname(), "pid": os.getpid(), "node_id": context.get_node_id(),
             "worker_id": context.get_worker_id()}
+
+
+def _load_extension_locked(loader):
+    """The add-on loaded in this worker process (once), one process of this machine at a time.
+
+    Enabling the extension makes Blender sync its bundled wheels into the user folder's
+    ``extensions/.local`` site-packages; two worker processes doing that at once in a fresh
+    user folder (a new machine's first tasks) would import a half-extracted wheel.
+    """
+    import fcntl
+    import os
+    import bpy
+    folder = bpy.utils.user_resource("EXTENSIONS", create=True)
+    with open(os.path.join(folder, ".skyaddon-worker-load.lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)       # released when the file is closed
+        return loader.load_extension()
 
 
 def run_in_worker(addon_root, entry, ledger, label, *args):
@@ -54,7 +71,7 @@ def run_in_worker(addon_root, entry, ledger, label, *args):
         loader = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(loader)
         sys.modules[LOADER_MODULE] = loader
-    root = loader.load_extension()
+    root = _load_extension_locked(loader)
     module = importlib.import_module(root.__name__ + ".skyaddon.cluster.frame_task")
     load_seconds = time.perf_counter() - started
     try:
