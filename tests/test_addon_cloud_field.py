@@ -197,3 +197,57 @@ def test_a_field_shows_in_a_tiny_render(tmp_path):
     changed = np.abs(with_clouds - clear).max(axis=-1) > 0.02
     assert 0.05 < changed.mean() < 0.9, changed.mean()
     assert (with_clouds[..., 0][changed] > clear[..., 0][changed]).mean() > 0.6
+
+
+def test_a_far_field_is_hazed_by_aerial_perspective_through_shared_slices(tmp_path):
+    # A field 14-26 km away in the card scene's view: aerial perspective gives every field
+    # cloud the slice of its 5° azimuth bin and a material per (medium, slice); the render's
+    # cloud pixels lose contrast against the sky; switched off, the plain materials come back
+    # and the hazed ones are removed.
+    import importlib
+    from addon_helpers import read_render_result
+    from aerial_cards import CAMERA, VIEW_AZIMUTH, card_scene, direction
+    root = enable_addon()
+    scene, _grey, cards = card_scene(10.0, 96, 60, 8)
+    for _distance, card in cards:
+        bpy.data.objects.remove(card)
+    clouds = addon_module("skyaddon.clouds")
+    centre = CAMERA + 20000.0 * direction(VIEW_AZIMUTH)
+    clouds.add_cloud_field(scene, region_object=_plane(12000.0, 12000.0, (centre[0], centre[1], 0.0)),
+                           coverage=0.3, size_min_m=400.0, size_max_m=1200.0, seed=5, voxel_size_auto=False,
+                           voxel_size_m=80.0)
+    clouds.bake_and_apply_clouds(scene)
+    volumes = [o for o in scene.objects if o.get("skyaddon_role") == "field_volume"]
+    assert len(volumes) > 5
+    scene.cycles.volume_bounces, scene.cycles.samples = 4, 8
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    off = read_render_result(scene, str(tmp_path / "off.exr"))
+    aerial = addon_module("skyaddon.aerial.scene")
+    decision = aerial.apply_aerial_perspective(scene, "ON")
+    assert decision["enabled"] and decision["clouds_hazed"] == len(volumes)
+    slices = {o["skyaddon_aerial_slice"] for o in volumes}
+    assert 1 <= len(slices) <= 12          # the view is about 40° wide: 5° bins
+    pairs = {(o["skyaddon_medium"], o["skyaddon_aerial_slice"]) for o in volumes}
+    materials = {o.active_material.name for o in volumes}
+    assert len(materials) == len(pairs)
+    assert all(any(n.name == "Aerial Perspective (camera rays)" for n in bpy.data.materials[m].node_tree.nodes)
+               for m in materials)
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    on = read_render_result(scene, str(tmp_path / "on.exr"))
+    for obj in volumes:
+        obj.hide_render = True
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    clear = read_render_result(scene, str(tmp_path / "clear.exr"))
+    weights = importlib.import_module(root.__name__ + ".kernels.colour_space").luminance_weights()
+    cloud = np.abs((off - clear) @ weights) > 0.1 * (clear @ weights)
+    assert cloud.sum() > 20
+    # Seen through 14-26 km of air, the clouds lose contrast (measured: half of it).
+    luminance = lambda image: image @ weights
+    assert luminance(on[cloud]).std() < 0.7 * luminance(off[cloud]).std()
+    aerial.apply_aerial_perspective(scene, "OFF")
+    assert all("skyaddon_aerial_slice" not in o for o in volumes)
+    plain = {o.active_material.name for o in volumes}
+    assert len(plain) == len({o["skyaddon_medium"] for o in volumes})
+    assert not any(n.name == "Aerial Perspective (camera rays)"
+                   for m in plain for n in bpy.data.materials[m].node_tree.nodes)
+    assert not any(m.get("skyaddon_slice") for m in bpy.data.materials)

@@ -9,9 +9,9 @@ scene's camera (``kernels.clouds.field_bake``) into Volume objects.
   (or an explicit voxel size), each cached by content hash in ``cache_dir("clouds")`` so a
   re-bake touches only the clouds that changed, and creates or updates one Volume object
   per cloud in the field's collection (the faster of per-cloud and merged grids, measured in
-  docs/BENCHMARKS.md, "Cloud fields"), with one material per medium (ice gets its own
-  Henyey–Greenstein phase, :mod:`.materials`); Volume objects of clouds no longer baked are
-  removed;
+  docs/BENCHMARKS.md, "Cloud fields"), with one material per medium and aerial-perspective
+  slice (ice gets its own Henyey–Greenstein phase, :mod:`.materials`); Volume objects of
+  clouds no longer baked are removed;
 * :func:`make_editable` turns one cloud of a field into an ordinary metaball proxy (as Add
   Cloud places), which the field then leaves out.
 
@@ -34,7 +34,7 @@ from ...kernels.clouds.visibility import PinholeCamera
 from .. import convert, paths, properties, ranges
 from ..aerial.state import cloud_haze
 from .grids import check_grids_load
-from .materials import FIELD_VOLUME_ROLE, MATERIAL_ROLE, _build_material, _sky_lighting
+from .materials import FIELD_VOLUME_ROLE, _build_material, _sky_lighting, shared_field_material
 from .proxies import _clouds_collection, _update_matrices, add_cloud_from_description
 
 FIELD_COLLECTION_ROLE = "field_clouds"
@@ -187,25 +187,17 @@ def _field_collection(scene, field_obj):
     return collection
 
 
-def _material_for(medium, settings, scene, materials):
-    key = json.dumps(medium.to_dict(), sort_keys=True)
-    if key not in materials:
-        found = None
-        for material in bpy.data.materials:
-            if material.get(properties.ROLE_KEY) == MATERIAL_ROLE and material.get("skyaddon_medium") == key:
-                found = material
-                break
-        if found is None:
-            found = bpy.data.materials.new("Field Cloud")
-            found[properties.ROLE_KEY] = MATERIAL_ROLE
-            found["skyaddon_medium"] = key
+def _apply_material(target, medium, settings, scene, built):
+    """The field cloud's shared material (:func:`.materials.shared_field_material`: per medium
+    and aerial slice), (re)built once per bake, hazed from its sector's slice, or from the
+    whole camera table until the next set-up gives it one (:func:`..aerial.state.cloud_haze`)."""
+    target["skyaddon_medium"] = json.dumps(medium.to_dict())
+    material = shared_field_material(target)
+    if material.name not in built:
         sun_rgb, sky_y = _sky_lighting(scene)
-        # A field's clouds share a material per medium across many azimuths: aerial
-        # perspective hazes it from the whole camera table (..aerial.state.cloud_haze).
-        _build_material(found, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y,
-                        cloud_haze(scene))
-        materials[key] = found
-    return materials[key]
+        _build_material(material, medium, settings.cloud_phase, settings.emissive_preview, sun_rgb, sky_y,
+                        cloud_haze(scene, target))
+        built.add(material.name)
 
 
 def _field_hash(spec, editable, plan):
@@ -229,7 +221,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
     _update_matrices(context_or_scene, scene)
     fields = cloud_fields(scene)
     results = []
-    materials = {}
+    built = set()
     for number, obj in enumerate(fields):
         started = time.perf_counter()
 
@@ -266,13 +258,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
             data.render.space = "WORLD"
             data.render.precision = "FULL"
             target.matrix_world = mathutils.Matrix.Identity(4)
-            medium = CloudMedium(**volume_entry["medium"])
-            target["skyaddon_medium"] = json.dumps(medium.to_dict())
-            material = _material_for(medium, settings, scene, materials)
-            if data.materials and data.materials[0] is not material:
-                data.materials.clear()
-            if not data.materials:
-                data.materials.append(material)
+            _apply_material(target, CloudMedium(**volume_entry["medium"]), settings, scene, built)
         for key, stale in existing.items():
             if key not in kept:
                 _remove_volume(stale)

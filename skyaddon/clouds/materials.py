@@ -27,15 +27,18 @@ import json
 import math
 import os
 
+import bpy
+
 from ...kernels import clouds as cloud_kernel
 from .. import convert, properties
 from ..aerial import nodes as aerial_nodes
-from ..aerial.state import cloud_haze
+from ..aerial.state import SLICE_KEY, cloud_haze
 from ..sky import baked_sky_record, find_sky_sun
 
 VOLUME_ROLE = "cloud_volume"
 FIELD_VOLUME_ROLE = "field_volume"
-"""A cloud field's Volume objects (:mod:`.fields`), one per cloud, sharing a material per medium."""
+"""A cloud field's Volume objects (:mod:`.fields`), one per cloud, sharing a material per
+medium and aerial-perspective slice (:func:`shared_field_material`)."""
 MATERIAL_ROLE = "cloud_material"
 # Kernel grid name (kernels.clouds contract) = Principled Volume's default attribute.
 DENSITY_GRID = "density"
@@ -221,6 +224,26 @@ def _medium_of(obj):
     return cloud_kernel.CloudMedium()
 
 
+def shared_field_material(obj):
+    """The material of the field cloud ``obj``, shared by the field clouds of the same medium
+    (``obj["skyaddon_medium"]``) and aerial-perspective slice (``obj[SLICE_KEY]``, none
+    without aerial perspective); found or created, and assigned to ``obj``.  Its node tree is
+    the caller's to (re)build."""
+    medium, slice_name = obj.get("skyaddon_medium", ""), obj.get(SLICE_KEY, "")
+    found = next((m for m in bpy.data.materials if m.get(properties.ROLE_KEY) == MATERIAL_ROLE
+                  and m.get("skyaddon_medium") == medium and m.get("skyaddon_slice") == slice_name), None)
+    if found is None:
+        found = bpy.data.materials.new("Field Cloud")
+        found[properties.ROLE_KEY] = MATERIAL_ROLE
+        found["skyaddon_medium"] = medium
+        found["skyaddon_slice"] = slice_name
+    data = obj.data
+    if not data.materials or data.materials[0] is not found:
+        data.materials.clear()
+        data.materials.append(found)
+    return found
+
+
 def apply_cloud_render_settings(scene, *, volume_clipping=None, emissive=None):
     """Set render clipping and the (emissive or physical, hazed when the scene has aerial
     perspective) material on the scene's cloud volumes; returns how many were updated.
@@ -230,16 +253,20 @@ def apply_cloud_render_settings(scene, *, volume_clipping=None, emissive=None):
     sun_rgb, sky_y = _sky_lighting(scene) if emissive else ((0, 0, 0), 0.0)
     phase = scene.skyaddon.cloud_phase if hasattr(scene, "skyaddon") else "MIE"
     count = 0
-    built = set()   # a field's clouds share one material per medium: build it once
+    built = set()   # a field's clouds share materials: build each once
     for obj in scene.objects:
-        if obj.type != "VOLUME" or obj.get(properties.ROLE_KEY) not in (VOLUME_ROLE, FIELD_VOLUME_ROLE):
+        role = obj.get(properties.ROLE_KEY)
+        if obj.type != "VOLUME" or role not in (VOLUME_ROLE, FIELD_VOLUME_ROLE):
             continue
         if volume_clipping is not None:
             obj.data.render.clipping = volume_clipping
-        material = obj.active_material
+        material = shared_field_material(obj) if role == FIELD_VOLUME_ROLE else obj.active_material
         if (material is not None and material.get(properties.ROLE_KEY) == MATERIAL_ROLE
                 and material.name not in built):
             _build_material(material, _medium_of(obj), phase, emissive, sun_rgb, sky_y, cloud_haze(scene, obj))
             built.add(material.name)
         count += 1
+    for material in [m for m in bpy.data.materials if m.get(properties.ROLE_KEY) == MATERIAL_ROLE
+                     and "skyaddon_slice" in m and m.users == 0]:
+        bpy.data.materials.remove(material)   # a field material no cloud uses any more
     return count
