@@ -4,6 +4,7 @@ observations, and one Volume per cloud against merged grids in Cycles.
     .venv/bin/python bench/cloud_field.py                 # everything (about 10 minutes)
     .venv/bin/python bench/cloud_field.py --skip-render   # kernels only
     .venv/bin/python bench/cloud_field.py --seeds 1       # one realism field
+    .venv/bin/python bench/cloud_field.py --skip-realism  # scale and render only
 
 1. **Scale.**  A 20 km × 20 km cumulus field at coverage 0.3 (seed 1) is generated and baked
    at preview level: the camera of the ``cumulus-field-afternoon`` scene (on the ground at
@@ -16,7 +17,8 @@ observations, and one Volume per cloud against merged grids in Cycles.
    dimension D (Lovejoy 1982: 1.35), the size exponent b (asked 1.7), and per type σt, τ and
    the base's flatness; then a stratocumulus deck, an altocumulus layer and a cirrus field.
 3. **Per-cloud vs merged** (bpy, same run): the preview bake's volumes as one Volume object per
-   cloud and as merged grids (one per voxel size and medium), each rendered at 480×300 with
+   cloud, as merged grids (one per voxel size and medium) and as merged grids split by 5° of
+   camera azimuth (what the add-on uses: one aerial-perspective slice each), each rendered at 480×300 with
    16 samples, 24 volume bounces and biased volume ray marching (the preview level's
    integrator) under a sun and a uniform sky; sync and render time from Cycles.
 
@@ -38,6 +40,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:  # a script in bench/, run as `python bench/cloud_field.py` (not the add-on)
     sys.path.insert(0, REPO)
 
+SECTOR_DEG = 5.0   # the add-on's merged grids: one per voxel size, medium and 5° of azimuth
 FIELD = dict(region_size_m=(20000.0, 20000.0), types=(("cumulus", 1.0),), coverage=0.3)
 CAMERA = dict(location_m=(0.0, -10000.0, 30.0), look_at_m=(0.0, 0.0, 1900.0), fov_deg=54.43,
               resolution=(960, 600), far_m=60000.0)
@@ -45,6 +48,13 @@ CAMERA = dict(location_m=(0.0, -10000.0, 30.0), look_at_m=(0.0, 0.0, 1900.0), fo
 
 def _peak_rss_bytes():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _cpu_seconds():
+    """User + system CPU time of this process, all threads (on a busy shared machine the
+    wall time measures the other jobs too; CPU time / 2 is the wall time on 2 idle cores)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _spec(seed, **changes):
@@ -56,15 +66,16 @@ def _spec(seed, **changes):
 
 def worker_generate(seed, path):
     from kernels.clouds.population import generate_field, write_field
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), _cpu_seconds()
     field = generate_field(_spec(seed))
     seconds = time.perf_counter() - started
     write_field(field, path)
-    return dict(seconds=seconds, clouds=len(field.clouds), peak_rss=_peak_rss_bytes(),
+    return dict(seconds=seconds, cpu_seconds=_cpu_seconds() - cpu, clouds=len(field.clouds),
+                peak_rss=_peak_rss_bytes(),
                 elements=sum(len(c.description.elements) for c in field.clouds))
 
 
-def worker_bake(field_path, out_dir, mode, voxel):
+def worker_bake(field_path, out_dir, mode, voxel, merge_azimuth_deg=None, cache_dir=None):
     from kernels.clouds import field_bake
     from kernels.clouds.population import read_field
     from kernels.clouds.visibility import PinholeCamera
@@ -75,11 +86,13 @@ def worker_bake(field_path, out_dir, mode, voxel):
     if voxel is None:
         camera = PinholeCamera.look_at(CAMERA["location_m"], CAMERA["look_at_m"], math.radians(CAMERA["fov_deg"]),
                                        CAMERA["resolution"], CAMERA["far_m"])
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), _cpu_seconds()
     plan = field_bake.plan_field_bake(field, voxel_size_m=voxel, camera=camera)
-    index = field_bake.bake_field(field, out_dir, plan, mode=mode)
+    index = field_bake.bake_field(field, out_dir, plan, mode=mode, merge_azimuth_deg=merge_azimuth_deg,
+                                  cache_dir=cache_dir)
     report = index["report"]
     report["wall_seconds"] = time.perf_counter() - started
+    report["cpu_seconds"] = _cpu_seconds() - cpu
     report["volumes"] = len(index["volumes"])
     report["peak_rss_bytes"] = _peak_rss_bytes()
     return report
@@ -160,10 +173,11 @@ def worker_render(out_dir, mode, width, height, samples):
     cycles.max_bounces = cycles.volume_bounces = 24
     cycles.volume_biased = True
     cycles.volume_step_rate = 1.0
-    scene.render.filepath = os.path.join(out_dir, f"render-{mode}.png")
-    started = time.perf_counter()
+    scene.render.filepath = os.path.join(out_dir, f"render-{mode.replace('°', 'deg').replace(' ', '-')}.png")
+    started, cpu = time.perf_counter(), _cpu_seconds()
     bpy.ops.render.render(write_still=True)
-    return dict(seconds=time.perf_counter() - started, volumes=len(index["volumes"]), peak_rss=_peak_rss_bytes())
+    return dict(seconds=time.perf_counter() - started, cpu_seconds=_cpu_seconds() - cpu, volumes=len(index["volumes"]),
+                peak_rss=_peak_rss_bytes())
 
 
 def run_worker(*args, timeout=1800):
@@ -183,6 +197,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--skip-render", action="store_true")
+    parser.add_argument("--skip-realism", action="store_true")
     parser.add_argument("--render-size", type=int, nargs=2, default=(480, 300))
     parser.add_argument("--render-samples", type=int, default=16)
     parser.add_argument("--worker", help=argparse.SUPPRESS)
@@ -196,23 +211,27 @@ def main(argv=None) -> int:
     from bench.clouds import machine_description
     print("# Cloud field benchmark")
     print(f"# machine: {machine_description()}; load average at start {os.getloadavg()[0]:.1f}")
-    print(f"# command: .venv/bin/python bench/cloud_field.py --seeds {' '.join(map(str, args.seeds))}")
+    print(f"# command: .venv/bin/python bench/cloud_field.py {' '.join(argv if argv is not None else sys.argv[1:])}")
     print()
     with tempfile.TemporaryDirectory() as folder:
         field_path = os.path.join(folder, "field.json")
         generated = run_worker("generate", 1, field_path)
-        preview = run_worker("bake", field_path, os.path.join(folder, "preview"), "per-cloud", None)
-        merged = run_worker("bake", field_path, os.path.join(folder, "merged"), "merged", None)
+        cache = os.path.join(folder, "cache")   # the clouds baked once, merged from there
+        preview = run_worker("bake", field_path, os.path.join(folder, "preview"), "per-cloud", None, None, cache)
+        merged = run_worker("bake", field_path, os.path.join(folder, "merged"), "merged", None, None, cache)
+        sectors = run_worker("bake", field_path, os.path.join(folder, "sectors"), "merged", None, SECTOR_DEG, cache)
         print("## Scale: 20 km × 20 km cumulus, coverage 0.3, seed 1, preview camera")
         print()
-        print("| step | seconds | clouds | detail | peak RSS MiB |")
-        print("|---|---:|---:|---|---:|")
-        print(f"| generate | {generated['seconds']:.1f} | {generated['clouds']} | "
+        print("| step | wall s | CPU s (÷2 = 2 idle cores) | clouds | detail | peak RSS MiB |")
+        print("|---|---:|---:|---:|---|---:|")
+        print(f"| generate | {generated['seconds']:.1f} | {generated['cpu_seconds']:.1f} | {generated['clouds']} | "
               f"{generated['elements']:,} elements | {mib(generated['peak_rss'])} |")
-        for label, r in (("bake, one VDB per cloud", preview), ("bake, merged", merged)):
+        for label, r in (("bake, one VDB per cloud", preview), ("merged (clouds from the cache)", merged),
+                         (f"merged per {SECTOR_DEG:g}° of azimuth (from the cache)", sectors)):
             v = r["voxel_size_m"] or {"min": 0, "median": 0, "max": 0}
-            print(f"| {label} | {r['wall_seconds']:.1f} | {r['baked']} baked, {r['skipped_outside_view']} outside "
-                  f"the view, {r['skipped_beyond_far']} beyond 60 km | voxels {v['min']:g}–{v['max']:g} m "
+            print(f"| {label} | {r['wall_seconds']:.1f} | {r['cpu_seconds']:.1f} | {r['baked']} baked, "
+                  f"{r['skipped_outside_view']} outside the view, {r['skipped_beyond_far']} beyond 60 km | "
+                  f"voxels {v['min']:g}–{v['max']:g} m "
                   f"(median {v['median']:g}), {r['active_voxels']:,} active, {r['volumes']} volume(s), "
                   f"{mib(r['file_bytes'])} MiB on disk | {mib(r['peak_rss_bytes'])} |")
         print(f"\nload average after the bakes: {os.getloadavg()[0]:.1f}")
@@ -222,14 +241,17 @@ def main(argv=None) -> int:
             print(f"## One Volume per cloud against merged grids (Cycles, {width}×{height}, "
                   f"{args.render_samples} samples, 24 volume bounces, biased)")
             print()
-            print("| volumes | objects | render s (sync + path tracing) | peak RSS MiB | load |")
-            print("|---|---:|---:|---:|---:|")
-            for mode in ("per-cloud", "merged", "per-cloud", "merged"):
-                r = run_worker("render", os.path.join(folder, "preview" if mode == "per-cloud" else "merged"),
-                               mode, width, height, args.render_samples)
-                print(f"| {mode} | {r['volumes']} | {r['seconds']:.1f} | {mib(r['peak_rss'])} | "
-                      f"{os.getloadavg()[0]:.1f} |")
+            print("| volumes | objects | render wall s (sync + path tracing) | CPU s | peak RSS MiB | load |")
+            print("|---|---:|---:|---:|---:|---:|")
+            folders = {"per-cloud": "preview", "merged": "merged", f"merged per {SECTOR_DEG:g}°": "sectors"}
+            for mode in (*folders, *folders):
+                r = run_worker("render", os.path.join(folder, folders[mode]), mode, width, height,
+                               args.render_samples)
+                print(f"| {mode} | {r['volumes']} | {r['seconds']:.1f} | {r['cpu_seconds']:.1f} | "
+                      f"{mib(r['peak_rss'])} | {os.getloadavg()[0]:.1f} |")
                 sys.stdout.flush()
+    if args.skip_realism:
+        return 0
     print()
     print("## Realism (baked grids against observations)")
     print()

@@ -117,12 +117,15 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     assert report["clouds_in_field"] == generated
     assert report["skipped_outside_view"] > 0
     volumes = [o for o in scene.objects if o.get("skyaddon_role") == "field_volume"]
-    assert len(volumes) == report["baked"] > 0
+    # Merged grids: every baked cloud (with voxels) in exactly one of fewer Volume objects.
+    members = [name for o in volumes for name in o["skyaddon_clouds"].split(",")]
+    assert len(members) == len(set(members)) == report["baked"] - report["empty"] > 0
+    assert 0 < len(volumes) == report["volumes"] < len(members)
     assert all(o.data.render.space == "WORLD" and o.data.filepath for o in volumes)
     assert clouds.field_status(field, scene) == "BAKED"
 
     # Make Editable: the nearest cloud becomes a metaball holding the same elements.
-    target = volumes[0]["skyaddon_volume_key"]
+    target = members[0]
     described = {c.name: c for c in addon_module("skyaddon.clouds.fields").generated_field(field).clouds}[target]
     bpy.context.view_layer.objects.active = field
     assert bpy.ops.skyaddon.make_field_cloud_editable(cloud=target) == {"FINISHED"}
@@ -133,7 +136,6 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     theirs = np.array(sorted(e.center_m for e in described.description.elements))
     np.testing.assert_allclose(mine, theirs, atol=0.01)
     assert target in field.skyaddon_field.editable_clouds
-    assert not any(o.get("skyaddon_volume_key") == target for o in scene.objects)
     assert clouds.field_status(field, scene) == "OUT_OF_DATE"
 
     # Re-bake: every field cloud comes from the cache, the proxy is baked once.
@@ -141,14 +143,19 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     field_results = [r for r in results if r.get("field") == field.name]
     assert len(field_results) == report["baked"] - 1 and all(r["reused_cache"] for r in field_results)
     assert [r for r in results if "field" not in r][0]["cloud"] == proxy.name
+    # The field's grids no longer hold the cloud made editable (its proxy has its own).
+    assert not any(target in o["skyaddon_clouds"].split(",") for o in scene.objects
+                   if o.get("skyaddon_role") == "field_volume")
 
     # Change a setting: out of date; the re-bake replaces the volumes, none left stale.
     field.skyaddon_field.seed = 4
     assert clouds.field_status(field, scene) == "OUT_OF_DATE"
     clouds.bake_and_apply_clouds(scene)
-    keys = {o["skyaddon_volume_key"] for o in scene.objects if o.get("skyaddon_role") == "field_volume"}
+    volumes = [o for o in scene.objects if o.get("skyaddon_role") == "field_volume"]
+    members = [name for o in volumes for name in o["skyaddon_clouds"].split(",")]
     report = clouds.field_reports(scene)[0]
-    assert len(keys) == report["baked"] + report["reused"]
+    assert len(members) == len(set(members)) == report["baked"] + report["reused"] - report["empty"]
+    assert len(volumes) == report["volumes"]
 
 
 def test_cirrus_renders_with_the_ice_phase_whatever_the_scene_phase():
@@ -218,7 +225,7 @@ def test_a_far_field_is_hazed_by_aerial_perspective_through_shared_slices(tmp_pa
                            voxel_size_m=80.0)
     clouds.bake_and_apply_clouds(scene)
     volumes = [o for o in scene.objects if o.get("skyaddon_role") == "field_volume"]
-    assert len(volumes) > 5
+    assert len(volumes) >= 2
     scene.cycles.volume_bounces, scene.cycles.samples = 4, 8
     bpy.ops.render.render(write_still=False, scene=scene.name)
     off = read_render_result(scene, str(tmp_path / "off.exr"))

@@ -137,6 +137,38 @@ def test_bake_writes_index_reuses_unchanged_clouds_and_merged_grids_conserve_den
     assert summed == pytest.approx(per_cloud, rel=1e-6)
 
 
+def test_merged_by_azimuth_groups_lie_in_one_sector_and_a_changed_group_is_a_new_file(tmp_path, field):
+    # The add-on's grids: per voxel size, medium and 5° of camera azimuth, each within its
+    # sector (the one aerial-perspective slice it gets), density conserved, named by content.
+    camera = _camera()
+    plan = plan_field_bake(field, voxel_size_m=60.0, camera=camera)
+    cache = str(tmp_path / "cache")
+    per = bake_field(field, str(tmp_path / "per"), plan, cache_dir=cache)
+    merged = bake_field(field, str(tmp_path / "m"), plan, mode="merged", cache_dir=cache, merge_azimuth_deg=5.0)
+    assert merged["report"]["reused"] == merged["report"]["baked"] + merged["report"]["reused"]   # from the cache
+    by_name = {p.cloud.name: p for p in plan.clouds}
+    eye = np.asarray(camera.location_m)
+    for volume in merged["volumes"]:
+        for name in volume["clouds"]:
+            lo, hi = cloud_box_m(by_name[name].cloud.description)
+            centre = 0.5 * (lo + hi) - eye
+            assert abs(math.degrees(math.atan2(centre[1], centre[0])) - volume["azimuth_deg"]) <= 2.5 + 1e-9
+    sectors = {v["azimuth_deg"] for v in merged["volumes"]}
+    assert len(sectors) >= 2 and len(merged["volumes"]) < len(per["volumes"])
+    members = sorted(n for v in merged["volumes"] for n in v["clouds"])
+    assert members == sorted(n for v in per["volumes"] for n in v["clouds"])
+    # One cloud fewer: its group is a new file, the old one is gone, the others are reused.
+    fewer = field_bake.FieldBakePlan([p for p in plan.clouds if p.cloud.name != members[0]], plan.coarsening,
+                                     plan.estimated_bytes, plan.requested_bytes, plan.message, plan.counts)
+    again = bake_field(field, str(tmp_path / "m"), fewer, mode="merged", cache_dir=cache, merge_azimuth_deg=5.0)
+    old, new = {v["file"] for v in merged["volumes"]}, {v["file"] for v in again["volumes"]}
+    assert len(old - new) == 1 and len(new - old) <= 1
+    assert sorted(f for f in os.listdir(tmp_path / "m") if f.endswith(".vdb")) == sorted(new)
+    assert sum(1 for v in again["volumes"] if v["reused"]) == len(new & old)
+    with pytest.raises(ValueError, match="^merge_azimuth_deg: "):
+        bake_field(field, str(tmp_path / "m"), plan, mode="merged", merge_azimuth_deg=0.0)
+
+
 def test_cli_generates_and_bakes_a_field(tmp_path, capsys):
     out = tmp_path / "field.json"
     assert cli.main(["field", "--type", "cumulus", "--coverage", "0.1", "--region", "5000x4000", "--seed", "1",

@@ -25,6 +25,10 @@ IMAGES = {
     "twilight-preview": ("twilight", "preview", []),
     "midday-preview": ("midday", "preview", []),
     "skyline-sunset-final": ("skyline-sunset", "final", []),
+    # The cloud-field scenes, small (README, "Cloud fields").
+    "cumulus-field-afternoon": ("cumulus-field-afternoon", "preview", ["--width", "480", "--height", "300"]),
+    "stratocumulus-sunset": ("stratocumulus-sunset", "preview", ["--width", "480", "--height", "300"]),
+    "cirrus-and-cumulus": ("cirrus-and-cumulus", "preview", ["--width", "480", "--height", "300"]),
 }
 
 

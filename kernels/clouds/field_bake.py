@@ -90,13 +90,15 @@ def cloud_box_m(description):
 class PlannedCloud:
     """One cloud of a plan: ``status`` "bake", "outside" or "far"; ``voxel_size_m`` (after
     any coarsening); ``estimated_bytes`` of its grid (upper bound); ``distance_m`` from the
-    camera (None without one)."""
+    camera and ``azimuth_rad`` of its box centre seen from the camera (atan2(Δy, Δx); None
+    without one)."""
 
     cloud: object
     status: str
     voxel_size_m: float
     estimated_bytes: int
     distance_m: Optional[float]
+    azimuth_rad: Optional[float] = None
 
 
 @dataclass
@@ -136,10 +138,12 @@ def plan_field_bake(field, *, voxel_size_m: Optional[float] = None, camera: Opti
     planned = []
     for cloud in field.clouds:
         lo, hi = cloud_box_m(cloud.description)
-        distance = None
+        distance = azimuth = None
         status = "bake"
         if camera is not None:
             distance = camera.distance_to_box(lo, hi)
+            centre = 0.5 * (np.asarray(lo) + np.asarray(hi)) - np.asarray(camera.location_m)
+            azimuth = math.atan2(centre[1], centre[0])
             if not camera.sees_box(lo, hi):
                 status = "outside"
             elif distance > camera.far_m:
@@ -148,7 +152,7 @@ def plan_field_bake(field, *, voxel_size_m: Optional[float] = None, camera: Opti
             voxel = voxel_size_m
         else:
             voxel = quantized_voxel_m(camera.voxel_size_m(lo, hi, ppv))
-        planned.append(PlannedCloud(cloud, status, voxel, 0, distance))
+        planned.append(PlannedCloud(cloud, status, voxel, 0, distance, azimuth))
     baked = [p for p in planned if p.status == "bake"]
 
     def estimate(factor):
@@ -213,13 +217,19 @@ def _merge_group(paths, voxel, out_path, metadata):
 
 
 def bake_field(field, out_dir: str, plan: FieldBakePlan, *, mode: str = "per-cloud", threads: int = 2,
-               backend: str = "auto", progress=None, field_path: str = "", cache_dir=None) -> dict:
+               backend: str = "auto", progress=None, field_path: str = "", cache_dir=None,
+               merge_azimuth_deg: Optional[float] = None) -> dict:
     """Bake ``plan`` into ``out_dir`` (module docstring); returns the index written to
     ``out_dir/index.json``.  Clouds go to ``out_dir/clouds/<name>.vdb``, or with
     ``cache_dir`` to ``cache_dir/<content hash>.vdb`` (the add-on's cache: a cloud any field
-    baked before is reused, whatever its name)."""
+    baked before is reused, whatever its name).  ``merge_azimuth_deg`` (merged mode, a plan
+    with a camera): groups also split by the camera azimuth of the clouds, in bins of that
+    width, so each merged grid lies within one bin (the add-on's aerial perspective gives
+    each bin one slice of its table)."""
     if mode not in MODES:
         raise ValueError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
+    if merge_azimuth_deg is not None and not (math.isfinite(merge_azimuth_deg) and merge_azimuth_deg > 0.0):
+        raise ValueError(f"merge_azimuth_deg: must be > 0 degrees, got {merge_azimuth_deg!r}")
     threads = int(threads)
     if threads < 1:
         raise ValueError(f"--threads: must be ≥ 1, got {threads}")
@@ -277,13 +287,18 @@ def bake_field(field, out_dir: str, plan: FieldBakePlan, *, mode: str = "per-clo
         for e, p in zip(entries, [p for p in plan.clouds if p.status == "bake"]):
             if e["active_voxels"] == 0:
                 continue
-            key = (p.voxel_size_m, _medium_key(p.cloud.description.medium))
+            sector = 0
+            if merge_azimuth_deg is not None and p.azimuth_rad is not None:
+                sector = int(round(math.degrees(p.azimuth_rad) / merge_azimuth_deg))
+            key = (p.voxel_size_m, _medium_key(p.cloud.description.medium), sector)
             groups.setdefault(key, []).append(e)
-        for index, ((voxel, medium_key), members) in enumerate(sorted(groups.items())):
+        for index, ((voxel, medium_key, sector), members) in enumerate(sorted(groups.items())):
             hashes = [m["content_hash"] for m in members]
-            name = f"merged-{index:02d}.vdb"
-            path = os.path.join(out_dir, name)
             digest = _group_digest(hashes, voxel)
+            # Named by content, so a changed group is a new file (Blender reloads a volume
+            # only when its path changes).
+            name = f"merged-{digest[:16]}.vdb"
+            path = os.path.join(out_dir, name)
             try:   # verified (size + SHA-256) before its metadata is trusted
                 reuse = artefacts.verify(path) is None and vdb_io.read_metadata(path).get("content_hash") == digest
             except Exception:   # unreadable: merge again
@@ -295,7 +310,12 @@ def bake_field(field, out_dir: str, plan: FieldBakePlan, *, mode: str = "per-clo
                              {"content_hash": digest, "kernel_version": KERNEL_VERSION, "voxel_size_m": voxel,
                               "clouds": len(members)})
             volumes.append({"file": name, "path": path, "clouds": [m["name"] for m in members], "voxel_size_m": voxel,
-                            "medium": medium, "reused": reuse})
+                            "medium": medium, "reused": reuse,
+                            "azimuth_deg": None if merge_azimuth_deg is None else sector * merge_azimuth_deg})
+        current = {v["file"] for v in volumes}
+        for stale in os.listdir(out_dir):   # groups of an earlier bake of this field
+            if stale.startswith("merged-") and stale.split(".")[0] + ".vdb" not in current:
+                os.remove(os.path.join(out_dir, stale))
     voxels = [e["voxel_size_m"] for e in entries]
     index = {
         "kind": "skyaddon.cloud_field_bake", "format": INDEX_FORMAT, "kernel_version": KERNEL_VERSION,

@@ -51,10 +51,6 @@ WAVELENGTH_COUNT = 32          # the sky bake's default spectral sampling
 MAX_PASS_THROUGH = 16          # hidden objects a probe ray may pass before it gives up
 CLOUD_VOLUME_ROLE = "cloud_volume"   # the add-on's cloud Volume objects (clouds.materials.VOLUME_ROLE)
 FIELD_VOLUME_ROLE = "field_volume"   # a cloud field's Volume objects (clouds.materials.FIELD_VOLUME_ROLE)
-FIELD_SLICE_DEG = 5.0
-"""A field's clouds share slices of this width in azimuth (each cloud within ±2.5° of its
-slice's azimuth, where the slice changes by under 0.4 %: docs/NUMERICS.md), so its hundreds
-of clouds need a dozen slices and materials, not one each."""
 HORIZON_STEPS = (5e-4, 1e-3, 1.5e-3, 2e-3, 3e-3, 5e-3, 1e-2)   # probes below the horizon, in frame heights
 _TABLES = collections.OrderedDict()
 
@@ -262,11 +258,12 @@ def _compositor_group(scene, atlas, phases, layout, camera_m):
 def _cloud_slices(scene, table, camera_m):
     """A slice of the table along each cloud volume's azimuth (its box centre as seen from the
     camera), as an image named on the volume object; a field's clouds share the slice of
-    their :data:`FIELD_SLICE_DEG` bin.  Returns the slices' layout."""
+    their ``ranges.FIELD_SECTOR_DEG`` sector (a field's merged grids lie in one each).
+    Returns the slices' layout."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
     layout = None
     shared = {}
-    step = math.radians(FIELD_SLICE_DEG)
+    step = math.radians(ranges.FIELD_SECTOR_DEG)
     for obj in scene.objects:
         role = obj.get(properties.ROLE_KEY)
         if obj.type != "VOLUME" or role not in (CLOUD_VOLUME_ROLE, FIELD_VOLUME_ROLE):
@@ -276,12 +273,13 @@ def _cloud_slices(scene, table, camera_m):
         centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0)) - np.asarray(camera_m)
         azimuth = math.atan2(centre[1], centre[0])
         if role == FIELD_VOLUME_ROLE:
-            index = int(round(azimuth / step))
+            # The sector the bake merged it in (its box centre when it has none).
+            sector_deg = obj.get("skyaddon_azimuth_deg")
+            index = int(round(azimuth / step if sector_deg is None else sector_deg / ranges.FIELD_SECTOR_DEG))
             if index not in shared:
                 pixels, layout = nodes.slice_pixels(table, index * step)
-                shared[index] = state.owned_image(state.SLICE_ROLE,
-                                                  f"Aerial Perspective field {index * FIELD_SLICE_DEG:+.0f} deg",
-                                                  pixels, owner=f"field slice {index}")
+                name = f"Aerial Perspective field {index * ranges.FIELD_SECTOR_DEG:+.0f} deg"
+                shared[index] = state.owned_image(state.SLICE_ROLE, name, pixels, owner=f"field slice {index}")
             obj[state.SLICE_KEY] = shared[index].name
             continue
         pixels, layout = nodes.slice_pixels(table, azimuth)

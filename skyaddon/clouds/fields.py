@@ -38,9 +38,10 @@ from .materials import FIELD_VOLUME_ROLE, _build_material, _sky_lighting, shared
 from .proxies import _clouds_collection, _update_matrices, add_cloud_from_description
 
 FIELD_COLLECTION_ROLE = "field_clouds"
-BAKE_MODE = "per-cloud"
-"""One Volume object per cloud: measured faster to render than merged grids
-(bench/cloud_field.py; docs/BENCHMARKS.md, "Cloud fields")."""
+BAKE_MODE = "merged"
+"""Merged grids, one Volume object per voxel size, medium and :data:`ranges.FIELD_SECTOR_DEG`
+of camera azimuth (one aerial-perspective slice each): measured faster to render than one
+Volume object per cloud (bench/cloud_field.py; docs/BENCHMARKS.md, "Cloud fields")."""
 
 _GENERATED = {}
 """Generated fields by the JSON of their spec (generation takes seconds; panels redraw)."""
@@ -89,7 +90,7 @@ def generated_field(obj, progress=None):
     key = json.dumps(spec.to_dict(), sort_keys=True)
     if key not in _GENERATED:
         if progress is not None:
-            progress(0.0, f"{obj.name}: generating the field")
+            progress(0.0, "generating the field")
         _GENERATED.clear()   # one field at a time is plenty; no unbounded cache
         _GENERATED[key] = population.generate_field(spec)
     field = _GENERATED[key]
@@ -234,14 +235,16 @@ def bake_and_apply_fields(context_or_scene, progress=None):
         digest = hashlib.sha256(json.dumps(field.spec.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
         out_dir = os.path.join(paths.cache_dir("fields"), digest)
         index = field_bake.bake_field(field, out_dir, plan, mode=BAKE_MODE, cache_dir=paths.cache_dir("clouds"),
-                                      progress=field_progress)
+                                      progress=field_progress, merge_azimuth_deg=ranges.FIELD_SECTOR_DEG)
         collection = _field_collection(scene, obj)
         existing = {o.get("skyaddon_volume_key"): o for o in list(collection.objects)
                     if o.get(properties.ROLE_KEY) == FIELD_VOLUME_ROLE}
         kept = set()
         entries = {e["name"]: e for e in index["clouds"]}
+        volume_of = {}
         for volume_entry in index["volumes"]:
-            key = ",".join(volume_entry["clouds"])
+            # A merged grid is named by its content; a cloud's own grid by the cloud.
+            key = volume_entry["clouds"][0] if BAKE_MODE == "per-cloud" else os.path.splitext(volume_entry["file"])[0]
             kept.add(key)
             target = existing.get(key)
             if target is None:
@@ -251,6 +254,12 @@ def bake_and_apply_fields(context_or_scene, progress=None):
                 target["skyaddon_volume_key"] = key
                 target["skyaddon_field"] = obj.name
                 collection.objects.link(target)
+            target["skyaddon_clouds"] = ",".join(volume_entry["clouds"])
+            if volume_entry.get("azimuth_deg") is not None:
+                target["skyaddon_azimuth_deg"] = volume_entry["azimuth_deg"]
+            elif "skyaddon_azimuth_deg" in target:
+                del target["skyaddon_azimuth_deg"]
+            volume_of.update((name, target.name) for name in volume_entry["clouds"])
             data = target.data
             if bpy.path.abspath(data.filepath) != volume_entry["path"]:
                 data.filepath = volume_entry["path"]
@@ -267,7 +276,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
         report = index["report"]
         for entry in entries.values():
             results.append({
-                "cloud": entry["name"], "field": obj.name, "volume_object": f"{obj.name} {entry['name']}",
+                "cloud": entry["name"], "field": obj.name, "volume_object": volume_of.get(entry["name"]),
                 "path": entry["path"], "content_hash": entry["content_hash"], "reused_cache": entry["reused"],
                 "cache_note": entry.get("cache_note", ""), "files": artefacts.with_checksum(entry["path"]),
                 "voxel_count": 0, "active_voxel_count": entry["active_voxels"],
@@ -278,7 +287,8 @@ def bake_and_apply_fields(context_or_scene, progress=None):
         results_field = {"field": obj.name, "clouds_in_field": report["clouds_in_field"],
                          "skipped_outside_view": report["skipped_outside_view"],
                          "skipped_beyond_far": report["skipped_beyond_far"], "baked": report["baked"],
-                         "reused": report["reused"], "memory_message": report["memory_message"],
+                         "reused": report["reused"], "empty": report["empty"],
+                         "volumes": len(index["volumes"]), "memory_message": report["memory_message"],
                          "seconds": time.perf_counter() - started}
         obj["skyaddon_field_report"] = json.dumps(results_field)
     _remove_orphan_field_volumes(scene, fields)
@@ -347,8 +357,10 @@ def make_editable(context_or_scene, field_obj, cloud_name="", near_m=None):
         proxy.skyaddon_cloud.density_scale = cloud.description.medium.sigma_t_max_per_m / preset_sigma
     editable = _editable(field_obj) | {cloud.name}
     field_obj.skyaddon_field.editable_clouds = ",".join(sorted(editable))
+    # A grid of this cloud alone goes now; a merged grid keeps rendering it until the next
+    # Bake Clouds merges its group again (the field's status says Out of date).
     collection = _field_collection(scene, field_obj)
     for obj in list(collection.objects):
-        if obj.get("skyaddon_volume_key") == cloud.name:
+        if obj.get("skyaddon_clouds") == cloud.name:
             _remove_volume(obj)
     return proxy
