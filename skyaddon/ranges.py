@@ -44,9 +44,10 @@ DEFAULT_FIELD_COVERAGE = 0.3
 DEFAULT_FIELD_SIZE_M = 20000.0
 """A new cloud field's region edge (m) when no plane or empty gives one."""
 FIELD_SECTOR_DEG = 5.0
-"""A cloud field's clouds are merged into grids per this many degrees of camera azimuth, and
-aerial perspective gives each one slice of its table along the sector's azimuth (the slice
-changes by under 0.4 % within ±2.5°: docs/NUMERICS.md, "Clouds: their own material")."""
+"""Aerial perspective gives a cloud field's clouds one slice of its table per this many
+degrees of camera azimuth, along the sector's centre (the slice changes by under 0.4 % within
+±2.5°: docs/NUMERICS.md, "Clouds: their own material"); merged field grids are split by the
+same sectors."""
 
 RANGES = {
     "sun_elevation_deg": SUN_ELEVATION_DEG,

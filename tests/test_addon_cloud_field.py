@@ -117,10 +117,10 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     assert report["clouds_in_field"] == generated
     assert report["skipped_outside_view"] > 0
     volumes = [o for o in scene.objects if o.get("skyaddon_role") == "field_volume"]
-    # Merged grids: every baked cloud (with voxels) in exactly one of fewer Volume objects.
+    # Every baked cloud (with voxels) in exactly one Volume object (its own, or a merged grid).
     members = [name for o in volumes for name in o["skyaddon_clouds"].split(",")]
     assert len(members) == len(set(members)) == report["baked"] - report["empty"] > 0
-    assert 0 < len(volumes) == report["volumes"] < len(members)
+    assert 0 < len(volumes) == report["volumes"] <= len(members)
     assert all(o.data.render.space == "WORLD" and o.data.filepath for o in volumes)
     assert clouds.field_status(field, scene) == "BAKED"
 

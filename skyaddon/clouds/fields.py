@@ -8,9 +8,9 @@ scene's camera (``kernels.clouds.field_bake``) into Volume objects.
   field from its settings, bakes the clouds the camera sees at about one voxel per pixel
   (or an explicit voxel size), each cached by content hash in ``cache_dir("clouds")`` so a
   re-bake touches only the clouds that changed, and creates or updates one Volume object
-  per cloud in the field's collection (the faster of per-cloud and merged grids, measured in
-  docs/BENCHMARKS.md, "Cloud fields"), with one material per medium and aerial-perspective
-  slice (ice gets its own Henyey–Greenstein phase, :mod:`.materials`); Volume objects of
+  per cloud in the field's collection (:data:`BAKE_MODE`: per-cloud and merged grids render
+  in the same time, docs/BENCHMARKS.md, "Cloud fields"), with one material per medium and
+  aerial-perspective slice (ice gets its own Henyey–Greenstein phase, :mod:`.materials`); Volume objects of
   clouds no longer baked are removed;
 * :func:`make_editable` turns one cloud of a field into an ordinary metaball proxy (as Add
   Cloud places), which the field then leaves out.
@@ -38,10 +38,12 @@ from .materials import FIELD_VOLUME_ROLE, _build_material, _sky_lighting, shared
 from .proxies import _clouds_collection, _update_matrices, add_cloud_from_description
 
 FIELD_COLLECTION_ROLE = "field_clouds"
-BAKE_MODE = "merged"
-"""Merged grids, one Volume object per voxel size, medium and :data:`ranges.FIELD_SECTOR_DEG`
-of camera azimuth (one aerial-perspective slice each): measured faster to render than one
-Volume object per cloud (bench/cloud_field.py; docs/BENCHMARKS.md, "Cloud fields")."""
+BAKE_MODE = "per-cloud"
+"""One Volume object per cloud.  Merged grids (one per voxel size and medium, or also per 5°
+of azimuth) render in the same CPU time (within 2 %, bench/cloud_field.py; docs/BENCHMARKS.md,
+"Cloud fields") but need 3× the bake memory and a merge after every change; per cloud, a
+changed cloud is one new file and Make Editable removes exactly its grid.  The clouds still
+share a material per medium and aerial-perspective slice (one per 5° of azimuth)."""
 
 _GENERATED = {}
 """Generated fields by the JSON of their spec (generation takes seconds; panels redraw)."""
