@@ -45,9 +45,9 @@ DEFAULT_FIELD_SIZE_M = 20000.0
 """A new cloud field's region edge (m) when no plane or empty gives one."""
 FIELD_SECTOR_DEG = 5.0
 """Aerial perspective gives a cloud field's clouds one slice of its table per this many
-degrees of camera azimuth, along the sector's centre (the slice changes by under 0.4 % within
-±2.5°: docs/NUMERICS.md, "Clouds: their own material"); merged field grids are split by the
-same sectors."""
+degrees of camera azimuth, along the sector's centre (every cloud within 2.5° of it; 5° off, a
+slice differs from the whole table by 1.2 % at a 3° sun: docs/NUMERICS.md, "Clouds: their own
+material"); merged field grids are split by the same sectors."""
 
 RANGES = {
     "sun_elevation_deg": SUN_ELEVATION_DEG,

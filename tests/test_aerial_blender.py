@@ -131,8 +131,8 @@ def test_auto_leaves_a_scene_a_few_hundred_metres_deep_without_air(cards):
 @pytest.mark.parametrize("lookup", ["slice", "whole table"])
 def test_a_cloud_twenty_km_away_is_hazed_and_its_dark_side_is_not_black(tmp_path, lookup):
     """``slice``: a cloud's own material reads the table along the cloud's azimuth; ``whole
-    table``: the same cloud as a cloud field's cloud (whose material the field's clouds share
-    across many azimuths) reads the whole camera table."""
+    table``: the same cloud without a slice (as a cloud baked after the last set-up) reads the
+    whole camera table."""
     root = enable_addon()
     scene, _grey, cards = card_scene(10.0, WIDTH, HEIGHT, SAMPLES)
     for _distance, card in cards:
@@ -150,10 +150,11 @@ def test_a_cloud_twenty_km_away_is_hazed_and_its_dark_side_is_not_black(tmp_path
     off = read_render_result(scene, str(tmp_path / "off.exr"))
     proxy_volume = bpy.data.objects[results[0]["volume_object"]]
     role = addon_module("skyaddon.properties").ROLE_KEY
-    if lookup == "whole table":
-        proxy_volume[role] = addon_module("skyaddon.clouds").FIELD_VOLUME_ROLE
     decision = addon_module("skyaddon.aerial.scene").apply_aerial_perspective(scene)
     assert decision["enabled"] and decision["clouds_hazed"] == 1
+    if lookup == "whole table":
+        del proxy_volume[addon_module("skyaddon.aerial.state").SLICE_KEY]
+        clouds.apply_cloud_render_settings(scene)
     images = {n.image.get(role) for n in proxy_volume.active_material.node_tree.nodes
               if n.bl_idname == "ShaderNodeTexImage" and n.image is not None}
     assert images == ({"aerial_cloud_slice", "aerial_phases"} if lookup == "slice" else {"aerial_table", "aerial_phases"})

@@ -10,8 +10,8 @@ lookup at the pixel's direction and distance (:func:`.nodes.haze`).  The sky (En
 as baked; the add-on's clouds are volumes that write no position: their materials see each
 point through the air in front of it (:mod:`..clouds.materials`), sample by sample, from a
 slice of the table along the cloud's own azimuth (:func:`.nodes.haze_along`, three lookups
-per ray-marching step instead of :func:`.nodes.haze`'s six; a cloud field's shared materials
-read the whole table).  No
+per ray-marching step instead of :func:`.nodes.haze`'s six; a cloud field's clouds share one
+slice per 5° sector, and read the whole table until their first set-up).  No
 material of the user's is touched.  Limitations: the distance is that of the pixel's first
 sample (Cycles writes Position for sample 0 only), so an anti-aliased silhouette pixel uses
 one depth for both sides; a surface seen through a cloud's edge gets the full haze of its

@@ -3,7 +3,8 @@ layout, recorded on the scene so that every cloud material rebuilt later (Bake C
 Setup Render, the emissive switch) gets the same haze (:func:`cloud_haze`).
 
 Each cloud gets its own slice of the table along its azimuth (an image named on the cloud's
-Volume object, ``SLICE_KEY``); a cloud field's shared materials read the whole table.  Images
+Volume object, ``SLICE_KEY``); a cloud field's clouds share the slice of their 5° sector
+(``ranges.FIELD_SECTOR_DEG``), and a cloud without a slice reads the whole table.  Images
 and the compositor group are the add-on's data-blocks, recognised by their role
 (``properties.ROLE_KEY``), never by name.
 """
@@ -70,8 +71,8 @@ def cloud_haze(scene, volume_object=None):
     None when the scene has no aerial perspective (or its images are gone).
 
     A cloud with its own slice (``SLICE_KEY``, set when aerial perspective is set up) gets
-    {layout, camera_m, slice, phases}: the table along its azimuth.  Any other — a cloud
-    field's clouds, which share one material per medium across many azimuths, a cloud baked
+    {layout, camera_m, slice, phases}: the table along its azimuth (a cloud field's clouds:
+    along their 5° sector, one material per medium and sector).  Any other — a cloud baked
     after the last set-up, or ``volume_object`` None — gets {layout, camera_m, atlas, phases}:
     the whole camera table, as the compositor reads it."""
     text = scene.get(STATE_KEY) if scene is not None else None
