@@ -10,7 +10,7 @@ error table kernels/data/measured_sky_errors.toml that
     .venv/bin/python bench/tradeoffs.py --write-model   # also rewrite the measured table
 
 Sections are functions ``section(args, context) -> Section``, one file each:
-bench/tradeoffs_sky.py, bench/tradeoffs_clouds.py and bench/tradeoffs_scene_needs.py;
+bench/tradeoffs_sky.py, bench/tradeoffs_ms.py, bench/tradeoffs_clouds.py and bench/tradeoffs_scene_needs.py;
 bench/tradeoffs_report.py holds the report structure, the situations, Pareto fronts, plots
 and output.  ``SECTIONS`` lists them.  A Cycles section lives in ``bench/tradeoffs_cycles.py`` (another engineer's):
 if that file exists and defines ``cycles_section(args, context)``, it runs after them
@@ -38,6 +38,7 @@ from tradeoffs_clouds import cloud_section  # noqa: E402
 from tradeoffs_report import (DOC_PATH, WRITE_IMAGES, markdown, measured_sky, print_table,  # noqa: E402
                               scene_situations)
 from tradeoffs_scene_needs import scene_needs_section  # noqa: E402
+from tradeoffs_ms import ms_section  # noqa: E402
 from tradeoffs_sky import sky_section  # noqa: E402
 
 
@@ -131,7 +132,7 @@ def findings(context):
     return lines
 
 
-SECTIONS = [sky_section, cloud_section, scene_needs_section]
+SECTIONS = [sky_section, ms_section, cloud_section, scene_needs_section]
 
 
 def extra_sections(args):
@@ -186,6 +187,42 @@ kernels/data/measured_sky_errors.toml) whose worst-situation error is within the
 """
 
 
+def only_multiple_scattering(args):
+    """Re-measure the multiple-scattering section alone (the other sections' code did not change)."""
+    WRITE_IMAGES["enabled"] = not args.no_doc
+    model, situations = scene_situations()
+    context = {"atmosphere": model, "situations": situations, "results": {}}
+    section = ms_section(args, context)
+    for table in section.tables:
+        print_table(table)
+    if args.write_model:
+        path = quality_model.MEASURED_SKY_ERRORS_PATH
+        data = quality_model._load_table(path)
+        meta = dict(data.get("meta", {}))
+        meta["multiple_scattering_reference"] = MULTIPLE_SCATTERING_REFERENCE
+        meta["multiple_scattering_quick"] = bool(args.quick)
+        print("wrote", quality_model.write_measured_sky_errors(
+            quality_model.load_measured_sky_errors(path), meta, path,
+            multiple_scattering_rows=section.results["model_rows"]))
+    if not args.no_doc:
+        text = open(DOC_PATH, encoding="utf-8").read()
+        block = markdown([section], "").lstrip("\n")
+        start = text.find(f"\n## {section.name}\n")
+        if start >= 0:
+            end = text.find("\n## ", start + 1)
+            text = text[:start + 1] + block + (text[end + 1:] if end >= 0 else "")
+        else:
+            anchor = text.find("\n## Clouds\n")
+            text = text[:anchor + 1] + block + text[anchor + 1:] if anchor >= 0 else text + "\n" + block
+        common.write_text_atomic(DOC_PATH, text)
+        print("wrote", DOC_PATH)
+
+
+MULTIPLE_SCATTERING_REFERENCE = ("accurate tables 20x40x37x21, 12 Gauss nodes a side, 24 steps a piece, 12 orders + tail, "
+                                 "gather 192+32 x 64 rays x 48 steps; rows: the same bake (32 wavelengths, 32 steps, "
+                                 "fine table) with each method")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer settings and samples (~30 s)")
@@ -194,7 +231,12 @@ def main(argv=None):
     parser.add_argument("--no-doc", action="store_true", help="do not rewrite docs/TRADEOFFS.md")
     parser.add_argument("--doc", action="store_true", help="rewrite docs/TRADEOFFS.md even with --quick")
     parser.add_argument("--no-cycles", action="store_true", help="skip bench/tradeoffs_cycles.py")
+    parser.add_argument("--only", choices=("multiple-scattering",),
+                        help="run only this section: its rows replace theirs in the measured table "
+                             "(with --write-model) and its section replaces its own in docs/TRADEOFFS.md")
     args = parser.parse_args(argv)
+    if args.only:
+        return only_multiple_scattering(args)
     WRITE_IMAGES["enabled"] = not args.no_doc and (args.doc or not args.quick)
     started = time.perf_counter()
     model, situations = scene_situations()
@@ -219,7 +261,9 @@ def main(argv=None):
                 "reference": "direct march, 96 wavelengths, 256 view steps, 128 sun steps, NumPy",
                 "directions_per_situation": 200 if args.quick else 600,
                 "sky": measured_sky()}
-        print("wrote", quality_model.write_measured_sky_errors(rows, meta))
+        ms_rows = context["results"]["Multiple scattering"]["model_rows"]
+        meta["multiple_scattering_reference"] = MULTIPLE_SCATTERING_REFERENCE
+        print("wrote", quality_model.write_measured_sky_errors(rows, meta, multiple_scattering_rows=ms_rows))
     if not args.no_doc and (args.doc or not args.quick):
         import datetime
         header = DOC_HEADER.format(

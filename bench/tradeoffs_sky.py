@@ -1,5 +1,9 @@
 """The sky section of bench/tradeoffs.py: wavelengths, march steps, table and texture size,
-EXR half floats, each against the converged reference, and the measured error table rows."""
+EXR half floats, each against the converged reference, and the measured error table rows.
+
+These are the single-scattering knobs: every bake here has multiple scattering off and the
+reference is converged single scattering; bench/tradeoffs_ms.py measures the
+multiple-scattering knobs on top (kernels.scene_needs.combined_rows adds the two)."""
 import tempfile
 import time
 import os
@@ -95,7 +99,7 @@ def sky_section(args, context):
     model_rows = []
     started = time.perf_counter()
     for wavelengths, steps, table_name in grid:
-        settings = quality_model.SkySettings(wavelengths, steps, table_name)
+        settings = quality_model.SkySettings(wavelengths, steps, table_name, "off")
         per, seconds = measure(settings, repeats=1 if args.quick else 2)
         worst = _worst(per)
         row = {"wavelengths": wavelengths, "view_steps": steps, "table": table_name,
@@ -150,11 +154,11 @@ def sky_section(args, context):
 
     # One knob at a time, with NumPy and C times (NumPy timed at sunset).
     sweeps = [("wavelengths", [3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 95] if not args.quick else [3, 8, 32, 95],
-               lambda v: quality_model.SkySettings(v, 64, "default")),
+               lambda v: quality_model.SkySettings(v, 64, "default", "off")),
               ("view steps", [4, 8, 16, 32, 64, 128, 256] if not args.quick else [4, 16, 64],
-               lambda v: quality_model.SkySettings(48, v, "default")),
+               lambda v: quality_model.SkySettings(48, v, "default", "off")),
               ("table", list(quality_model.TABLE_SIZES) if not args.quick else ["coarse", "default"],
-               lambda v: quality_model.SkySettings(48, 64, v))]
+               lambda v: quality_model.SkySettings(48, 64, v, "off"))]
     figure, axes = plt.subplots(1, 3, figsize=(14, 4))
     for (knob, values, make), ax in zip(sweeps, axes):
         rows = []
@@ -183,7 +187,7 @@ def sky_section(args, context):
                           "Sky, one knob at a time: max relative luminance error against C time"))
 
     # Texture size: bilinear lookups of a small texture against the largest, at directions.
-    default = quality_model.SkySettings(32, 32, "default")
+    default = quality_model.SkySettings(32, 32, "default", "off")
     sizes = [256, 512, 1024, 2048, 4096] if not args.quick else [256, 512, 1024, 2048]
     rng = np.random.default_rng(1)
     texture_rows = []

@@ -65,29 +65,50 @@ TABLE_SIZES = {
 
 
 # ----- sky settings ---------------------------------------------------------------------
+MULTIPLE_SCATTERING_METHODS = ("off", "fast", "accurate")
+DEFAULT_ORDERS = 8                  # kernels.sky.ms_accurate.DEFAULT_MAX_ORDER
+
+
 @dataclasses.dataclass(frozen=True)
 class SkySettings:
-    """The knobs of a spectral sky bake that trade time for accuracy."""
+    """The knobs of a spectral sky bake that trade time for accuracy.
+
+    ``wavelengths``, ``view_steps`` and ``table`` set the single-scattering march and its 2D
+    table; ``multiple_scattering`` ("off", "fast", "accurate") and ``orders`` (the highest
+    scattering order of "accurate") the multiple scattering (kernels.sky.multiple_scattering).
+    """
 
     wavelengths: int = 32
     view_steps: int = 32
     table: str = "default"
+    multiple_scattering: str = "accurate"
+    orders: int = DEFAULT_ORDERS
 
     def __post_init__(self):
         object.__setattr__(self, "wavelengths", common.integer(self.wavelengths, "wavelengths", 2))
         object.__setattr__(self, "view_steps", common.integer(self.view_steps, "view_steps", 1))
         common.choice(self.table, "table", sorted(TABLE_SIZES))
+        common.choice(self.multiple_scattering, "multiple_scattering", MULTIPLE_SCATTERING_METHODS)
+        object.__setattr__(self, "orders", common.integer(self.orders, "orders", 2, 64))
+
+    def multiple_scattering_settings(self):
+        """The :class:`kernels.sky.multiple_scattering.Settings` of these knobs."""
+        from .sky import multiple_scattering
+
+        return multiple_scattering.Settings(self.multiple_scattering, max_order=int(self.orders))
 
     def bake_arguments(self):
         """Keyword arguments of :func:`kernels.sky.bake_equirect` for these settings."""
         zenith, azimuth = TABLE_SIZES[self.table]
         return {"wavelengths": np.linspace(360.0, 830.0, int(self.wavelengths)),
-                "view_steps": int(self.view_steps), "table_zenith": zenith, "table_azimuth": azimuth}
+                "view_steps": int(self.view_steps), "table_zenith": zenith, "table_azimuth": azimuth,
+                "multiple_scattering": self.multiple_scattering_settings()}
 
     def as_dict(self):
         zenith, azimuth = TABLE_SIZES[self.table]
         return {"wavelengths": int(self.wavelengths), "view_steps": int(self.view_steps),
-                "table": self.table, "table_zenith": list(zenith), "table_azimuth": int(azimuth)}
+                "table": self.table, "table_zenith": list(zenith), "table_azimuth": int(azimuth),
+                "multiple_scattering": self.multiple_scattering, "orders": int(self.orders)}
 
 
 # ----- the situations measured ---------------------------------------------------------
@@ -170,6 +191,10 @@ def pixel_directions(rows, cols, width=ERROR_IMAGE_SIZE[0], height=ERROR_IMAGE_S
 def reference_sky_rgb(atmosphere, sun_dir, directions, altitude_m=0.0, working_space="Linear Rec.709"):
     """Converged single-scattering RGB radiance (N, 3) W·m⁻²·sr⁻¹ at ``directions``.
 
+    The reference of the single-scattering knobs (wavelengths, view steps, table), which
+    are measured with multiple scattering off; the multiple-scattering knobs are measured
+    against a converged accurate bake instead (bench/tradeoffs_ms.py).
+
     A direct march of each direction (no 2D table), 256 view steps, the sun's optical
     depth integrated directly at every sample with 128 steps (no LUT), 96 wavelengths, the
     NumPy path.  The bench measures this to be converged: the same with 512 / 256 steps
@@ -180,7 +205,7 @@ def reference_sky_rgb(atmosphere, sun_dir, directions, altitude_m=0.0, working_s
     wavelengths = np.linspace(360.0, 830.0, REFERENCE_WAVELENGTH_COUNT)
     radiance = spectral_radiance(atmosphere, wavelengths, directions, sun_dir, altitude_m,
                                  view_steps=REFERENCE_VIEW_STEPS, sun_transmittance="direct",
-                                 sun_steps=REFERENCE_SUN_STEPS, backend="numpy")
+                                 sun_steps=REFERENCE_SUN_STEPS, backend="numpy", multiple_scattering="off")
     return radiance @ colour_space.spectral_to_rgb_matrix(wavelengths, working_space).T
 
 
@@ -326,7 +351,8 @@ def _load_table(path=None):
 
 
 def load_measured_sky_errors(path=None):
-    """Rows of the measured table (list of dicts), each with the settings and its errors."""
+    """Rows of the measured single-scattering table (list of dicts), each with the settings and
+    its errors against the single-scattering reference (``[[setting]]``)."""
     path = MEASURED_SKY_ERRORS_PATH if path is None else path
     rows = _load_table(path).get("setting")
     if not isinstance(rows, list) or not rows:
@@ -338,6 +364,26 @@ def load_measured_sky_errors(path=None):
             if key not in row:
                 raise ValueError(f"{path}: setting[{index}] misses '{key}'")
         SkySettings(int(row["wavelengths"]), int(row["view_steps"]), row["table"])  # validates
+    return rows
+
+
+def load_measured_multiple_scattering_errors(path=None):
+    """Rows of the measured multiple-scattering table (``[[multiple_scattering]]``): the error
+    of each method and order count against the converged accurate solution, relative to
+    the total radiance, with its extra bake and table seconds at 32 wavelengths."""
+    path = MEASURED_SKY_ERRORS_PATH if path is None else path
+    rows = _load_table(path).get("multiple_scattering")
+    if not isinstance(rows, list) or not rows:
+        raise ValueError(f"{path}: expected [[multiple_scattering]] tables; run "
+                         f"`.venv/bin/python bench/tradeoffs.py --write-model`")
+    required = ("multiple_scattering", "orders", "seconds_c", "seconds_tables", "relative_mean", "relative_max",
+                "delta_e_mean", "delta_e_max")
+    for index, row in enumerate(rows):
+        for key in required:
+            if key not in row:
+                raise ValueError(f"{path}: multiple_scattering[{index}] misses '{key}'")
+        common.choice(row["multiple_scattering"], f"multiple_scattering[{index}].multiple_scattering",
+                      MULTIPLE_SCATTERING_METHODS)
     return rows
 
 
@@ -355,7 +401,7 @@ def _toml_value(value):
     return repr(float(value))
 
 
-def write_measured_sky_errors(rows, meta, path=None):
+def write_measured_sky_errors(rows, meta, path=None, multiple_scattering_rows=()):
     """Write the table atomically (temp file in the same folder, then os.replace)."""
     path = MEASURED_SKY_ERRORS_PATH if path is None else path
     lines = ["# Measured sky bake errors against a converged reference: written by",
@@ -369,4 +415,6 @@ def write_measured_sky_errors(rows, meta, path=None):
             lines += ["", f"[meta.{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
     for row in rows:
         lines += ["", "[[setting]]"] + [f"{key} = {_toml_value(value)}" for key, value in row.items()]
+    for row in multiple_scattering_rows:
+        lines += ["", "[[multiple_scattering]]"] + [f"{key} = {_toml_value(value)}" for key, value in row.items()]
     return common.write_text_atomic(path, "\n".join(lines) + "\n")

@@ -145,7 +145,10 @@ def species_effects(atmosphere, sun_dir, *, wavelengths=None, altitude_m=0.0, vi
     when that species is removed (its density multiplier set to 0).
 
     Y is the CIE luminance weighting (:mod:`kernels.colour_space`) of the single-scattered
-    radiance of :func:`kernels.sky.spectral_radiance` (direct march with the LUT);
+    radiance of :func:`kernels.sky.spectral_radiance` (direct march with the LUT; multiple
+    scattering off: a species' share of the multiply-scattered light follows its share of
+    the single-scattered light, and a multiple-scattering table per species left out
+    would cost more than the bake it is meant to save);
     directions where the full sky is darker than 1 % of its mean (the Earth's shadow at
     twilight; :data:`kernels.quality_model.RELATIVE_FLOOR`) are compared against that
     floor instead, as the bench's error metric does.
@@ -159,7 +162,7 @@ def species_effects(atmosphere, sun_dir, *, wavelengths=None, altitude_m=0.0, vi
 
     def luminance(model):
         return spectral_radiance(model, wavelengths_nm, dirs, sun_dir, altitude_m, view_steps=view_steps,
-                                 backend=backend) @ weights
+                                 backend=backend, multiple_scattering="off") @ weights
 
     full = luminance(atmosphere)
     floor = quality_model.RELATIVE_FLOOR * max(float(full.mean()), 1e-300)
@@ -206,8 +209,43 @@ def negligible_species(atmosphere, sun_dir, *, tolerance, wavelengths=None, alti
 MAX_DELTA_E = 1.0   # CIEDE2000 ≈ 1: a just-noticeable colour difference (Sharma et al. 2005)
 
 
+ERROR_KEYS = ("relative_mean", "relative_p99", "relative_max", "delta_e_mean", "delta_e_max")
+MULTIPLE_SCATTERING_WAVELENGTHS = 32   # the wavelength count its rows' seconds were measured at
+
+
+def combined_rows(rows, multiple_scattering_rows):
+    """Every single-scattering row paired with every multiple-scattering row of the measured table.
+
+    The single-scattering rows' errors are measured against the single-scattering reference
+    (relative to its radiance, which is below the total), the multiple-scattering rows' as
+    the difference they make to the total radiance with the single-scattering part held
+    fixed; so by the triangle inequality their sum bounds the relative error of the
+    combination against the converged total, and is what a pair reports (ΔE00 is summed
+    too, a bound in the same spirit).  Cost: the single-scattering bake plus the extra
+    bake time and the table time of the method, scaled from 32 wavelengths by the row's
+    wavelength count (the tables are counted in every bake: a new atmosphere's cost).
+    """
+    out = []
+    for ss in rows:
+        scale = int(ss["wavelengths"]) / MULTIPLE_SCATTERING_WAVELENGTHS
+        for ms in multiple_scattering_rows:
+            row = dict(ss)
+            row["multiple_scattering"] = ms["multiple_scattering"]
+            row["orders"] = int(ms["orders"]) or quality_model.DEFAULT_ORDERS
+            for key, value in ms.items():
+                if key in row and (key in ERROR_KEYS or key.startswith(("relative_max_", "delta_e_max_"))):
+                    row[key] = float(row[key]) + float(value)
+            row["seconds_single"] = float(ss["seconds_c"])
+            row["seconds_multiple"] = (float(ms["seconds_c"]) + float(ms["seconds_tables"])) * scale
+            row["seconds_c"] = row["seconds_single"] + row["seconds_multiple"]
+            row["multiple_scattering_error"] = {key: float(ms[key]) for key in ms if key in ERROR_KEYS
+                                                or key.startswith(("relative_max_", "delta_e_max_"))}
+            out.append(row)
+    return out
+
+
 def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, max_delta_e=MAX_DELTA_E,
-                       measured=None, cost=None):
+                       measured=None, cost=None, measured_multiple_scattering=None):
     """The cheapest measured sky settings whose measured error is ≤ ``tolerance``.
 
     ``metric``: "relative_max" (relative luminance error, max over directions and the
@@ -222,10 +260,14 @@ def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, max_
     difference; None: no colour condition) — the luminance error alone is blind to colour:
     4 wavelengths give a midday sky within 5 % in luminance but ΔE00 ≈ 8.  Cost is the
     measured C bake time, or ``cost(row)`` (seconds) when given: a time-lapse weighs it by the
-    bakes each row's accuracy needs (``kernels.sky_reuse.choose_settings``).  Returns
-    {"wavelengths", "view_steps", "table", "table_zenith", "table_azimuth",
-    "expected_error", "seconds"}; the choice is the minimum over a set that only grows with
-    the tolerance, so a looser tolerance never costs more.
+    bakes each row's accuracy needs (``kernels.sky_reuse.choose_settings``).
+    ``measured_multiple_scattering``: the multiple-scattering rows (default: the table's
+    ``[[multiple_scattering]]``); the candidates are every pair of a single-scattering row
+    and a multiple-scattering row (:func:`combined_rows`), so off / fast / accurate and the
+    order count are knobs like the others.  Returns {"wavelengths", "view_steps", "table",
+    "table_zenith", "table_azimuth", "multiple_scattering", "orders", "expected_error",
+    "multiple_scattering_error", "seconds"}; the choice is the minimum over a set that only
+    grows with the tolerance, so a looser tolerance never costs more.
     """
     metrics = ("relative_max", "relative_mean", "delta_e_max", "delta_e_mean")
     if metric not in metrics:
@@ -236,6 +278,9 @@ def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, max_
     if not math.isfinite(tol) or tol <= 0:
         raise ValueError(f"tolerance: must be finite and > 0, got {tolerance!r}")
     rows = quality_model.load_measured_sky_errors() if measured is None else list(measured)
+    if measured_multiple_scattering is None:
+        measured_multiple_scattering = quality_model.load_measured_multiple_scattering_errors()
+    rows = combined_rows(rows, measured_multiple_scattering)
     if situation is not None:
         key = f"{metric}_{situation}"
         if metric not in ("relative_max", "delta_e_max") or key not in rows[0]:
@@ -257,10 +302,12 @@ def choose_sky_quality(tolerance, *, metric="relative_max", situation=None, max_
     # Ties in time go to the more accurate row, then the smaller settings (deterministic).
     seconds = (lambda r: float(r["seconds_c"])) if cost is None else cost
     row = min(feasible, key=lambda r: (seconds(r), float(r[metric]), int(r["wavelengths"]),
-                                       int(r["view_steps"]), r["table"]))
-    settings = quality_model.SkySettings(int(row["wavelengths"]), int(row["view_steps"]), row["table"])
+                                       int(r["view_steps"]), r["table"], r["multiple_scattering"], r["orders"]))
+    settings = quality_model.SkySettings(int(row["wavelengths"]), int(row["view_steps"]), row["table"],
+                                         row["multiple_scattering"], int(row["orders"]))
     choice = settings.as_dict()
     choice["expected_error"] = float(row[metric])
+    choice["multiple_scattering_error"] = float(row["multiple_scattering_error"][metric])
     choice["seconds"] = float(row["seconds_c"])
     if cost is not None:
         choice["cost_seconds"] = float(seconds(row))

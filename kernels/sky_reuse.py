@@ -123,11 +123,22 @@ def situation_errors(choice, measured=None):
     from . import quality_model
 
     rows = quality_model.load_measured_sky_errors() if measured is None else measured
+    names = ("sunset", "midday", "twilight")
     for row in rows:
         if (int(row["wavelengths"]), int(row["view_steps"]), row["table"]) == \
                 (int(choice["wavelengths"]), int(choice["view_steps"]), choice["table"]):
-            return {name: float(row[f"relative_max_{name}"]) for name in ("sunset", "midday", "twilight")}
-    raise ValueError(f"sky_settings: {choice!r} is not a row of the measured sky error table")
+            errors = {name: float(row[f"relative_max_{name}"]) for name in names}
+            break
+    else:
+        raise ValueError(f"sky_settings: {choice!r} is not a row of the measured sky error table")
+    if "multiple_scattering" in choice:
+        # The multiple-scattering part adds its own measured error (kernels.scene_needs.combined_rows).
+        for row in quality_model.load_measured_multiple_scattering_errors():
+            if row["multiple_scattering"] == choice["multiple_scattering"] and (
+                    choice["multiple_scattering"] != "accurate" or int(row["orders"]) == int(choice["orders"])):
+                return {name: errors[name] + float(row[f"relative_max_{name}"]) for name in names}
+        raise ValueError(f"sky_settings: {choice!r} has no row in the measured multiple-scattering table")
+    return errors
 
 
 def reuse_budgets(elevations_deg, tolerance, errors_by_situation):
@@ -159,7 +170,8 @@ def choose_settings(elevations_deg, tolerance, curvatures=None, measured=None):
     counts = {}
 
     def bakes(row):
-        key = (int(row["wavelengths"]), int(row["view_steps"]), row["table"])
+        key = (int(row["wavelengths"]), int(row["view_steps"]), row["table"], row.get("multiple_scattering"),
+               int(row.get("orders", 0)))
         if key not in counts:
             errors = {name: float(row[f"relative_max_{name}"]) for name in ("sunset", "midday", "twilight")}
             keys = initial_keys(e, reuse_budgets(e, tol, errors), curv)
@@ -169,7 +181,8 @@ def choose_settings(elevations_deg, tolerance, curvatures=None, measured=None):
     choice = scene_needs.choose_sky_quality(TOLERANCE_SHARE * tol, measured=measured,
                                             cost=lambda row: bakes(row) * float(row["seconds_c"]))
     choice["situation_errors"] = situation_errors(choice, measured)
-    choice["predicted_bakes"] = counts[(choice["wavelengths"], choice["view_steps"], choice["table"])]
+    choice["predicted_bakes"] = counts[(choice["wavelengths"], choice["view_steps"], choice["table"],
+                                        choice["multiple_scattering"], int(choice["orders"]))]
     return choice
 
 

@@ -24,6 +24,18 @@ def _status(layout, status):
     layout.label(text=text, icon=icon)
 
 
+def _multiple_scattering_text(settings, choice):
+    """The multiple-scattering method the bake will use (tolerance choice or quality level),
+    with its measured error from kernels/data/measured_sky_errors.toml."""
+    multiple = sky.multiple_scattering_choice(settings.quality, choice)
+    method = multiple["method"]
+    name = {"off": "off (single scattering)", "fast": "fast (Hillaire 2020)",
+            "accurate": f"accurate, {multiple['orders']} orders"}[method]
+    error = sky.multiple_scattering_expected_error(method, multiple["orders"])
+    measured = "" if error is None else f": measured error {100 * error:.2g} %"
+    return f"Multiple scattering {name}{measured}"
+
+
 def draw_sky(layout, context):
     settings = context.scene.skyaddon
     layout.use_property_split = True
@@ -50,12 +62,14 @@ def draw_sky(layout, context):
         except ValueError as exc:
             col.label(text=str(exc), icon="ERROR")
     col.prop(settings, "sky_tolerance")
-    if settings.sky_model == "PHYSICAL" and settings.sky_tolerance > 0.0:
+    if settings.sky_model == "PHYSICAL":
         try:
-            choice = sky.sky_quality_settings(settings.sky_tolerance)
-            col.label(text=f"{choice['wavelengths']} wavelengths, {choice['view_steps']} steps, "
-                           f"{choice['table']} table: measured error "
-                           f"{100 * choice['expected_error']:.2g} %", icon="INFO")
+            choice = sky.sky_quality_settings(settings.sky_tolerance) if settings.sky_tolerance > 0.0 else None
+            if choice is not None:
+                col.label(text=f"{choice['wavelengths']} wavelengths, {choice['view_steps']} steps, "
+                               f"{choice['table']} table: measured error "
+                               f"{100 * choice['expected_error']:.2g} %", icon="INFO")
+            col.label(text=_multiple_scattering_text(settings, choice), icon="LIGHT_SUN")
         except ValueError as exc:
             col.label(text=str(exc), icon="ERROR")
     row = layout.row()

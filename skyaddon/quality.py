@@ -11,9 +11,11 @@ import dataclasses
 import os
 import tomllib
 
-from ..kernels import common
+from ..kernels import common, quality_model
 
 PRESET_DIR = common.preset_dir("quality")
+
+MULTIPLE_SCATTERING_METHODS = quality_model.MULTIPLE_SCATTERING_METHODS
 
 # The view transforms of Blender 5.0's default OCIO config that suit an HDR sky.
 VIEW_TRANSFORMS = ("AgX", "Filmic", "Standard", "Khronos PBR Neutral", "Filmic Log", "Raw")
@@ -42,6 +44,8 @@ class QualityPreset:
     view_transform: str
     look: str
     sky_texture_width: int           # equirectangular width in pixels; height = width / 2
+    sky_multiple_scattering: str     # "off", "fast" or "accurate" (kernels.sky.multiple_scattering)
+    sky_multiple_scattering_orders: int  # highest scattering order of "accurate"
     volume_clipping: float           # Volume data render clipping (Cycles drops σt below it)
     volume_biased: bool              # Cycles' biased ray marching instead of null scattering
     volume_step_rate: float          # ray-marching step = rate × voxel size (biased only)
@@ -70,6 +74,8 @@ _SCHEMA = (
     ("view", "view_transform", str, None, None, "view_transform"),
     ("view", "look", str, None, None, "look"),
     ("sky", "texture_width", int, 16, 16384, "sky_texture_width"),
+    ("sky", "multiple_scattering", str, None, None, "sky_multiple_scattering"),
+    ("sky", "multiple_scattering_orders", int, 2, 64, "sky_multiple_scattering_orders"),
     ("clouds", "volume_clipping", float, 0.0, 1.0, "volume_clipping"),
     ("light_paths", "volume_biased", bool, None, None, "volume_biased"),
     ("light_paths", "volume_step_rate", float, 0.01, 100.0, "volume_step_rate"),
@@ -126,6 +132,7 @@ def parse_quality(name, data, source="<data>"):
         values[field] = _check(table[key], section, key, kind, low, high, source)
     try:
         common.choice(values["view_transform"], "view.view_transform", VIEW_TRANSFORMS)
+        common.choice(values["sky_multiple_scattering"], "sky.multiple_scattering", MULTIPLE_SCATTERING_METHODS)
     except ValueError as exc:
         raise QualityError(f"{source}: {exc}") from None
     # Cycles caps every path at max_bounces, volume bounces included: a smaller total

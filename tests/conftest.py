@@ -46,6 +46,22 @@ def _native_module_names():
     return sorted(p.stem for p in src.glob("*.c"))
 
 
+@pytest.fixture(scope="module")
+def single_scattering():
+    """Kernel calls without ``multiple_scattering`` get single scattering only ("off").
+
+    For the tests of the single-scattering march, its quadrature and its table, whose
+    closed forms and references are single scattering; multiple scattering has its own
+    tests (tests/test_sky_ms_*.py).  Module-scoped, so hypothesis tests may use it.
+    """
+    from kernels.sky import multiple_scattering
+
+    patch = pytest.MonkeyPatch()
+    patch.setattr(multiple_scattering, "DEFAULT_METHOD", "off")
+    yield
+    patch.undo()
+
+
 @pytest.fixture(scope="session")
 def repo_root():
     return REPO_ROOT

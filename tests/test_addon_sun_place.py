@@ -148,7 +148,7 @@ def test_the_sky_follows_the_frame(scene):
     settings.time_step_s = 480.0
     settings.texture_size = "EXPLICIT"
     settings.texture_width = 64
-    settings.sky_tolerance = 0.05
+    settings.sky_tolerance = 0.1            # above the measured floor of a whole sky (TRADEOFFS.md)
     scene.frame_start, scene.frame_end = 1, 3
     settings.animate_sky = True
     for frame in (1, 2, 3):

@@ -9,6 +9,11 @@ from kernels import atmosphere, sky, spectra
 from kernels.atmosphere import Atmosphere
 from kernels.sky import aerial
 
+# The segment integral against single-scattering references and closed forms: kernel calls
+# without ``multiple_scattering`` get "off" (conftest.single_scattering); the tests that add the
+# sky's multiple scattering name it.
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 WAVELENGTHS = spectra.default_wavelengths_nm(16)
 EARTH = atmosphere.load_preset("earth-clear").with_density_multipliers({"aerosol": 1.5})
 

@@ -8,6 +8,11 @@ import pytest
 from kernels import atmosphere, colour_space, sky, spectra
 from kernels.sky import aerial, aerial_table
 
+# The segment integral against single-scattering references and closed forms: kernel calls
+# without ``multiple_scattering`` get "off" (conftest.single_scattering); the tests that add the
+# sky's multiple scattering name it.
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 WAVELENGTHS = spectra.default_wavelengths_nm(16)
 EARTH = atmosphere.load_preset("earth-clear").with_density_multipliers({"aerosol": 1.5})
 CAMERA = np.array([0.0, 0.0, 30.0])

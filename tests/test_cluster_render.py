@@ -100,7 +100,7 @@ def _title(pid):
         return ""
 
 
-def _run_killing(args, env, kills, workers_of, timeout=240, meanwhile=lambda: None):
+def _run_killing(args, env, kills, workers_of, timeout=480, meanwhile=lambda: None):
     """Run ``args``; SIGKILL each worker process (a descendant of ``workers_of``) that runs a frame
     of ``kills``, 0.2 s into it.  ``meanwhile()`` is called every 50 ms until the kills are done."""
     process = _start(args, env)
@@ -137,7 +137,9 @@ def _start(args, env):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def _finish(process, timeout=240):
+def _finish(process, timeout=480):
+    # Generous: each fresh worker computes the sky's multiple-scattering tables unless another has
+    # written them to the cache already, and the machine may be shared.
     out, err = process.communicate(timeout=timeout)
     return subprocess.CompletedProcess(process.args, process.returncode, out, err)
 

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.blender
 
 from addon_helpers import addon_module, enable_addon, reset_scene  # noqa: E402
 
-from kernels import scene_needs  # noqa: E402
+from kernels import quality_model, scene_needs  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -248,7 +248,7 @@ def _relative_luminance_error(image, reference):
     return float(np.max(np.abs(y - y_ref) / np.maximum(y_ref, floor)))
 
 
-@pytest.mark.parametrize("tolerance", [0.03, 0.1])
+@pytest.mark.parametrize("tolerance", [0.1, 0.2])
 def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolerance):
     sky_world = addon["sky_world"]
     scene = _camera_scene(48, 30)
@@ -265,10 +265,17 @@ def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolera
     assert len(result["parameters"]["wavelengths_nm"]) == choice["wavelengths"]
     assert result["parameters"]["view_steps"] == choice["view_steps"]
     assert result["parameters"]["table_zenith"] == choice["table_zenith"]
-    # Never dearer than the converged defaults (32 wavelengths × 32 steps), cheaper when loose ...
-    assert choice["wavelengths"] * choice["view_steps"] <= 32 * 32
-    if tolerance >= 0.1:
-        assert choice["wavelengths"] * choice["view_steps"] < 32 * 32
+    assert result["inputs"]["multiple_scattering"] == {"method": choice["multiple_scattering"],
+                                                       "orders": choice["orders"]}
+    # Never dearer than the converged defaults (32 wavelengths × 32 steps, accurate, 8 orders),
+    # cheaper when loose ...
+    combined = scene_needs.combined_rows(quality_model.load_measured_sky_errors(),
+                                         quality_model.load_measured_multiple_scattering_errors())
+    default = next(r for r in combined if (r["wavelengths"], r["view_steps"], r["table"], r["multiple_scattering"],
+                                           r["orders"]) == (32, 32, "default", "accurate", 8))
+    assert choice["seconds"] <= default["seconds_c"]
+    if tolerance >= 0.2:
+        assert choice["seconds"] < default["seconds_c"]
     # ... and within the tolerance of the converged sky.
     error = _relative_luminance_error(_read_exr(result["image_path"]), converged)
     assert error <= tolerance

@@ -199,7 +199,8 @@ def test_coarse_effect_is_within_ten_percent_of_the_converged_effect(scene_sky):
             return sky.spectral_radiance(model, wavelengths, directions, sun, 0.0,
                                          view_steps=quality_model.REFERENCE_VIEW_STEPS,
                                          sun_transmittance="direct",
-                                         sun_steps=quality_model.REFERENCE_SUN_STEPS, backend="numpy") @ weights
+                                         sun_steps=quality_model.REFERENCE_SUN_STEPS, backend="numpy",
+                                         multiple_scattering="off") @ weights
 
         full = luminance(scene_sky)
         floor = quality_model.RELATIVE_FLOOR * full.mean()
@@ -239,12 +240,25 @@ def references():
     return model, out
 
 
-@pytest.mark.parametrize("tolerance", [0.02, 0.05, 0.1])
-def test_chosen_sky_quality_meets_the_tolerance_when_remeasured(references, tolerance):
+def _best_combined_error():
+    """The smallest measured relative_max (with ΔE00 ≤ 1) of a whole sky: single plus multiple
+    scattering (the multiple-scattering part alone is measured at 3 % on the default scene's
+    sunset horizon, so sky tolerances are multiples of this floor)."""
+    combined = scene_needs.combined_rows(quality_model.load_measured_sky_errors(),
+                                         quality_model.load_measured_multiple_scattering_errors())
+    return min(r["relative_max"] for r in combined if r["delta_e_max"] <= scene_needs.MAX_DELTA_E)
+
+
+@pytest.mark.parametrize("factor", [1.3, 2.0, 4.0])
+def test_chosen_sky_quality_meets_the_tolerance_when_remeasured(references, factor):
     model, situations = references
+    tolerance = factor * _best_combined_error()
     choice = scene_needs.choose_sky_quality(tolerance)
     assert choice["expected_error"] <= tolerance
-    settings_ = quality_model.SkySettings(choice["wavelengths"], choice["view_steps"], choice["table"])
+    # The single-scattering part is re-measured here against its converged reference (with
+    # multiple scattering off on both sides); the multiple-scattering part adds its own measured
+    # error (against a converged accurate solution: bench/tradeoffs_ms.py), and the two add at most.
+    settings_ = quality_model.SkySettings(choice["wavelengths"], choice["view_steps"], choice["table"], "off")
     width, height = quality_model.ERROR_IMAGE_SIZE
     measured_errors = {}
     for name, sun, rows, cols, reference in situations:
@@ -252,11 +266,12 @@ def test_chosen_sky_quality_meets_the_tolerance_when_remeasured(references, tole
         errors = quality_model.sky_errors(image[rows, cols], reference, quality_model.display_exposure(reference))
         measured_errors[name] = errors["relative_max"]
         assert errors["delta_e_max"] <= scene_needs.MAX_DELTA_E, (name, choice, errors)
-    assert max(measured_errors.values()) <= tolerance, (choice, measured_errors)
+    assert max(measured_errors.values()) + choice["multiple_scattering_error"] <= tolerance, (choice, measured_errors)
+    assert choice["multiple_scattering"] == "accurate"      # "off" and "fast" are measured above 5 %
     # The per-situation choice, re-measured in its own situation.
     for name, sun, rows, cols, reference in situations:
         own = scene_needs.choose_sky_quality(tolerance, situation=name)
-        own_settings = quality_model.SkySettings(own["wavelengths"], own["view_steps"], own["table"])
+        own_settings = quality_model.SkySettings(own["wavelengths"], own["view_steps"], own["table"], "off")
         image = sky.bake_equirect(model, sun, width, height, **own_settings.bake_arguments()).image
         errors = quality_model.sky_errors(image[rows, cols], reference, quality_model.display_exposure(reference))
         assert errors["relative_max"] <= tolerance, (name, own, errors)
@@ -280,8 +295,9 @@ def test_a_looser_tolerance_never_costs_more(measured, a, b, metric, max_delta_e
     assert tight_choice["expected_error"] <= tight and loose_choice["expected_error"] <= loose
 
 
-@pytest.mark.parametrize("tolerance", [0.02, 0.05, 0.1])
-def test_a_single_situation_never_costs_more_than_the_worst_case(measured, tolerance):
+@pytest.mark.parametrize("factor", [1.05, 1.5, 3.0])
+def test_a_single_situation_never_costs_more_than_the_worst_case(measured, factor):
+    tolerance = factor * _best_combined_error()
     worst = scene_needs.choose_sky_quality(tolerance, measured=measured)
     for name in ("sunset", "midday", "twilight"):
         choice = scene_needs.choose_sky_quality(tolerance, situation=name, measured=measured)
@@ -299,8 +315,11 @@ def test_choice_is_the_cheapest_within_tolerance(measured):
             choice = scene_needs.choose_sky_quality(tolerance, measured=measured)
         except ValueError:
             continue
-        within = [row for row in measured if row["relative_max"] <= tolerance and row["delta_e_max"] <= 1.0]
+        # Every single-scattering row with every multiple-scattering row: their errors and times add.
+        combined = scene_needs.combined_rows(measured, quality_model.load_measured_multiple_scattering_errors())
+        within = [row for row in combined if row["relative_max"] <= tolerance and row["delta_e_max"] <= 1.0]
         assert choice["seconds"] == min(row["seconds_c"] for row in within)
+        assert choice["expected_error"] >= choice["multiple_scattering_error"] > 0
         # Without the colour condition the luminance alone may pick fewer wavelengths, never more time.
         blind = scene_needs.choose_sky_quality(tolerance, max_delta_e=None, measured=measured)
         assert blind["seconds"] <= choice["seconds"]

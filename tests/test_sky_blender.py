@@ -27,7 +27,9 @@ from blender_sky import BANDS_DEG, band_statistics, rec709_xyz, render_blender_s
 from kernels import atmosphere, colour_space, sky
 from kernels.preetham import Preetham
 
-pytestmark = [pytest.mark.blender, pytest.mark.render]
+# Blender's Single Scattering against our single scattering: kernel calls without
+# ``multiple_scattering`` get "off" (conftest.single_scattering).
+pytestmark = [pytest.mark.blender, pytest.mark.render, pytest.mark.usefixtures("single_scattering")]
 
 # Blender's Preetham luminance is 0.06 × Preetham's kcd·m⁻² (shader_nodes.cpp); ours is
 # cd·m⁻² / 683 lm·W⁻¹ (kernels.colour_space), so Blender / ours = 0.06 × 683 / 1000.

@@ -16,6 +16,9 @@ from hypothesis import strategies as st
 
 from kernels import atmosphere, colour_space, sky
 
+# Single scattering: these tests check the single-scattering march (see conftest.single_scattering).
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 BASE = atmosphere.load_preset("earth-clear")
 SPECTRUM_ENDS = np.array([360.0, 555.0, 830.0])
 

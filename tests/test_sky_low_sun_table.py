@@ -5,6 +5,9 @@ import pytest
 from kernels import atmosphere, quality_model, sky
 from kernels.sky import table
 
+# Single scattering: these tests check the single-scattering march (see conftest.single_scattering).
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 
 @pytest.fixture(scope="module")
 def clear_sky():

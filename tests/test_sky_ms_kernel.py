@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from kernels import atmosphere, colour_space, limits, sky
 from kernels.sky import (geometry, ms_accurate, ms_cache, ms_fast, ms_grid, multiple_scattering as ms, native,
@@ -47,8 +49,9 @@ def test_c_and_numpy_tables_agree():
     optics = build_optics(atmosphere.load_preset("earth-clear").with_ground_albedo(0.7), WAVELENGTHS)
     lut = optical_depth.column_lut(optics, backend="numpy")
     results = [ms.tables(optics, SMALL_ACCURATE, lut, backend=b) for b in ("c", "numpy")]
-    assert np.max(np.abs(results[0].scattering_ms - results[1].scattering_ms)) <= 1e-12 * results[1].scattering_ms.max()
-    assert np.allclose(results[0].ground_irradiance, results[1].ground_irradiance, rtol=1e-11, atol=0)
+    a, b = results[0].scattering(), results[1].scattering()
+    assert np.max(np.abs(a - b)) <= 1e-10 * b.max()
+    assert np.allclose(results[0].ground_irradiance, results[1].ground_irradiance, rtol=1e-10, atol=0)
     fast = [ms.tables(optics, SMALL_FAST, lut, backend=b) for b in ("c", "numpy")]
     assert np.allclose(fast[0].psi, fast[1].psi, rtol=1e-11, atol=0)
     assert np.allclose(fast[0].ground_irradiance, fast[1].ground_irradiance, rtol=1e-11, atol=0)
@@ -152,16 +155,19 @@ def test_spectral_ground_albedo():
     scalar = ms.tables(optics, SMALL_ACCURATE, lut)
     flat = ms.tables(dataclasses.replace(optics, ground_albedo_spectrum=np.full(WAVELENGTHS.size, 0.3)),
                      SMALL_ACCURATE, lut)
-    assert np.allclose(flat.scattering_ms, scalar.scattering_ms, rtol=1e-13, atol=0)
+    assert np.allclose(flat.scattering(), scalar.scattering(), rtol=1e-12, atol=0)
     red = np.where(WAVELENGTHS > 600, 0.6, 0.3)
     reddened = ms.tables(dataclasses.replace(optics, ground_albedo_spectrum=red), SMALL_ACCURATE, lut)
-    # Each wavelength is its own transport problem: the blue is untouched, the red ground
-    # sends more light back up, part of which the sky returns (ground-sky-ground bounces).
+    # Each wavelength is its own transport problem: the blue stays (to within the lookups'
+    # wavelength-mean scale, interpolated in log between nodes, ms_grid.normalise: ≤ 1.5 %
+    # measured; doubling the albedo everywhere raises it by 44-76 % in total), the red ground sends
+    # more light back up, part of which the sky returns (ground-sky-ground bounces).
     blue, red_ = WAVELENGTHS < 600, WAVELENGTHS > 600
-    assert np.allclose(reddened.scattering_ms[..., blue], scalar.scattering_ms[..., blue], rtol=1e-12, atol=0)
+    a, b = reddened.scattering()[..., blue], scalar.scattering()[..., blue]
+    assert np.all(np.abs(a - b) <= 0.02 * b + 1e-6 * b.max())
     assert np.all(reddened.ground_irradiance[:, red_] > scalar.ground_irradiance[:, red_])
-    assert np.all(reddened.scattering_ms[..., red_].sum(axis=(0, 1, 2, 3))
-                  > 1.1 * scalar.scattering_ms[..., red_].sum(axis=(0, 1, 2, 3)))
+    assert np.all(reddened.scattering()[..., red_].sum(axis=(0, 1, 2, 3, 4))
+                  > 1.1 * scalar.scattering()[..., red_].sum(axis=(0, 1, 2, 3, 4)))
 
 
 def test_settings_are_validated():
@@ -198,3 +204,21 @@ def test_cli_multiple_scattering(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "kernels.sky", "radiance", "--view", "30,180",
                           "--multiple-scattering", "lots", "--out", str(tmp_path / "x.json")], capture_output=True)
     assert bad.returncode == 2 and b"--multiple-scattering" in bad.stderr
+
+
+TINY = ms.Settings("accurate", table_size=ms_grid.TableSize(4, 6, 7, 4, 2, 4), max_order=3, gather_steps=4)
+
+
+@settings(max_examples=25, deadline=None)
+@given(air=st.sampled_from([0.0, 1e-3, 1.0, 30.0, 1000.0]), aerosol=st.sampled_from([0.0, 1.0, 1000.0]),
+       albedo=st.sampled_from([0.0, 0.5, 1.0]), elevation=st.floats(-30.0, 90.0),
+       altitude=st.sampled_from([0.0, 5e3, 99e3, 200e3]), method=st.sampled_from([TINY, "fast"]))
+def test_extremes_stay_finite_and_non_negative(air, aerosol, albedo, elevation, altitude, method):
+    model = (atmosphere.load_preset("earth-clear").with_ground_albedo(albedo)
+             .with_density_multipliers({"air": air, "aerosol": aerosol}))
+    views = np.vstack([_views(12, seed=5), [[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, -1e-9], [0, 0, -1.0]]])
+    total = sky.spectral_radiance(model, np.array([360.0, 830.0]), views, sky.sun_direction(elevation, 0.0),
+                                  altitude, multiple_scattering=method)
+    single = sky.spectral_radiance(model, np.array([360.0, 830.0]), views, sky.sun_direction(elevation, 0.0),
+                                   altitude, multiple_scattering="off")
+    assert np.all(np.isfinite(total)) and np.all(total >= single - 1e-12 * max(float(single.max()), 1e-30))

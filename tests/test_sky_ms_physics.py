@@ -5,17 +5,21 @@ Heavy convergence and accuracy sweeps are in bench/sky_ms.py (figures in docs/NU
 these cases are small but discriminating: each fails for a missing order, a wrong phase
 normalisation, a dropped ground term or a broken shadow.
 """
+import dataclasses
 import functools
 
 import numpy as np
 import pytest
 
 from kernels import atmosphere, colour_space, sky
-from kernels.sky import multiple_scattering as ms, optical_depth
+from kernels.sky import ms_grid, multiple_scattering as ms, optical_depth
 from kernels.sky.optics import build_optics
 from tests.reference import monte_carlo
 
 ACCURATE = ms.Settings("accurate")
+# Smaller tables for the properties that hold at any resolution (monotone in albedo, orders
+# decreasing): a quarter of the default's cost.
+COARSE = ms.Settings("accurate", table_size=ms_grid.TableSize(10, 16, 13, 9, 6, 10))
 
 
 def _directions(pairs):
@@ -119,10 +123,10 @@ def test_conservative_atmosphere_over_black_ground_conserves_energy():
 
 
 def test_each_order_adds_less_than_the_one_before():
-    wavelengths = np.linspace(360.0, 830.0, 8)
+    wavelengths = np.linspace(360.0, 830.0, 5)
     for name in ("earth-clear", "bruneton-2017-demo", "earth-hazy"):
         optics = build_optics(atmosphere.load_preset(name), wavelengths)
-        settings = ms.Settings("accurate", max_order=7, tolerance=0.0)
+        settings = dataclasses.replace(COARSE, max_order=7, tolerance=0.0)
         result = ms.tables(optics, settings, optical_depth.column_lut(optics))
         norms = np.vstack([result.ground_norms[:1], result.order_norms])   # E⁽¹⁾, C⁽²⁾, C⁽³⁾, … per wavelength
         assert np.all(np.diff(result.order_norms, axis=0) < 0), name
@@ -141,7 +145,7 @@ def test_ground_albedo_raises_the_sky_monotonically():
     sun = sky.sun_direction(20.0, 0.0)
     base = atmosphere.load_preset("earth-clear")
     radiances = np.array([sky.spectral_radiance(base.with_ground_albedo(a), wavelengths, views, sun,
-                                                multiple_scattering=ACCURATE) for a in (0.0, 0.25, 0.5, 0.75, 1.0)])
+                                                multiple_scattering=COARSE) for a in (0.0, 0.25, 0.5, 0.75, 1.0)])
     assert np.all(np.diff(radiances, axis=0) > 0)
     # The sky above the horizon brightens too: light the ground sends back up is scattered down.
     assert np.all(radiances[-1, :4] / radiances[0, :4] > 1.05)
@@ -180,6 +184,27 @@ def test_accurate_default_matches_monte_carlo(preset, albedo, sun_elevation, alt
     result = monte_carlo.radiance(model, wavelengths, views, sun, altitude, paths=15000, seed=21)
     assert np.all(_within_noise(kernel, result, 0.02))
     assert not np.all(_within_noise(single, result, 0.02))      # the reference tells single scattering apart
+
+
+def test_sun_on_the_horizon_matches_monte_carlo():
+    """The sky of a sun at 0° and 1° just above the horizon, where the tables' sun coordinate
+    must follow the terminator of every altitude (kernels.sky.ms_grid): tabulated in the sun's
+    zenith angle instead, these views came out 8–25 % too bright (mean 13 % with the sun at 0°)
+    against the reference."""
+    model = atmosphere.load_preset("blender-multiple-scattering").with_ground_albedo(0.3)
+    wavelengths = np.array([450.0, 550.0, 650.0])
+    views = _directions([(1, 0), (1, 90), (1, 180)])
+    ratios, noise = [], []
+    for seed, elevation in enumerate((0.0, 1.0)):
+        sun = sky.sun_direction(elevation, 0.0)
+        kernel = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering=ACCURATE)
+        result = monte_carlo.radiance(model, wavelengths, views, sun, paths=2000, seed=31 + seed)
+        assert np.all(_within_noise(kernel, result, 0.02))
+        ratios.append(kernel / result.radiance)
+        noise.append(result.standard_error / result.radiance)
+    ratios, noise = np.array(ratios), np.array(noise)
+    # The mean over 18 direction-wavelength pairs: its own noise is ~1.7 %.
+    assert abs(ratios.mean() - 1.0) < 3.0 * np.sqrt((noise ** 2).sum()) / ratios.size + 0.01
 
 
 def test_fast_method_is_within_its_measured_error():

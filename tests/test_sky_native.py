@@ -5,6 +5,9 @@ import pytest
 from kernels import atmosphere, sky
 from kernels.sky import optical_depth
 
+# Single scattering: these tests check the single-scattering march (see conftest.single_scattering).
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 
 def _relative_difference(a, b, floor):
     return np.max(np.abs(a - b) / np.maximum(np.abs(b), floor))

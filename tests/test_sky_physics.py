@@ -7,6 +7,9 @@ import pytest
 from kernels import atmosphere, phase, sky
 from kernels.atmosphere import Atmosphere
 
+# Single scattering: these tests check the single-scattering march (see conftest.single_scattering).
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 R = 6360e3
 TOP = 60e3
 H_AIR = 8000.0

@@ -85,7 +85,7 @@ def test_bad_time_lapses_exit_2_naming_the_option(cli, capsys, tmp_path, extra, 
 def _render(out, *extra):
     return subprocess.run([sys.executable, "-m", "skyaddon", "render", "--scene", "skyline-sunset", "--no-clouds",
                            "--camera", "panorama", "--width", "64", "--height", "32", "--samples", "1",
-                           "--sky-texture-width", "128", "--sky-tolerance", "0.05",
+                           "--sky-texture-width", "128", "--sky-tolerance", "0.1",
                            "--time", "2026-06-21T12:00/2026-06-21T12:32/PT8M", "--location", "new-york",
                            "--out", str(out), *extra], cwd=REPO_ROOT, capture_output=True, text=True, timeout=600)
 

@@ -11,6 +11,9 @@ from hypothesis.extra import numpy as hnp
 from kernels import colour_space, quality_model, sky
 from kernels.openvdb_module import get_openvdb
 
+# Single scattering: these tests check the single-scattering march (see conftest.single_scattering).
+pytestmark = pytest.mark.usefixtures("single_scattering")
+
 
 # ----- display image and sky metrics ----------------------------------------------------
 def test_tone_map_is_reinhard():

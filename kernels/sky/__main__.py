@@ -95,7 +95,7 @@ def _common(parser):
                         help="refuse jobs estimated above this memory (default: half the physical memory)")
     parser.add_argument("--multiple-scattering", choices=multiple_scattering.METHODS, default=None,
                         help="multiple scattering: off (single scattering only), fast (Hillaire 2020) or "
-                             f"accurate (scattering orders); default: {multiple_scattering.Settings().method}")
+                             f"accurate (scattering orders); default: {multiple_scattering.DEFAULT_METHOD}")
     parser.add_argument("--cache-dir", default=None, metavar="FOLDER",
                         help="folder for the multiple-scattering tables' disk cache (default: memory only)")
 

@@ -51,11 +51,16 @@ class AccurateTables:
 
     grid: ms_grid.Grid
     wavelengths_nm: np.ndarray
-    scattering_ms: np.ndarray      # C_ms (S, n_r, n_θ, n_φ, n_s, W), W·m⁻²·sr⁻¹·nm⁻¹
-    ground_irradiance: np.ndarray  # E_sky (n_s, W), W·m⁻²·nm⁻¹, on the grid's sun zenith nodes
+    scattering_ms: np.ndarray      # C_ms/g (S, n_r, n_θ, n_φ, n_s, W), normalised (ms_grid.normalise)
+    log_scale: np.ndarray          # log g (n_r, n_s), g in W·m⁻²·sr⁻¹·nm⁻¹
+    ground_irradiance: np.ndarray  # E_sky (n_s, W), W·m⁻²·nm⁻¹, at the ground's sun zenith nodes (grid.sun_zenith_rad[0])
     order_norms: np.ndarray        # (orders, W): L1 norm of each order's C (orders 2, 3, ...)
     ground_norms: np.ndarray       # (orders, W): L1 norm of E⁽ⁿ⁾ (orders 1, 2, ...)
     orders: int                    # highest scattering order included
+
+    def scattering(self):
+        """C_ms (S, n_r, n_θ, n_φ, n_s, W) in W·m⁻²·sr⁻¹·nm⁻¹ at the nodes (the tables times their scale)."""
+        return self.scattering_ms * np.exp(self.log_scale)[None, :, None, None, :, None]
 
 
 def phase_matrices(grid, phases, subsamples=PHASE_SUBSAMPLES):
@@ -102,11 +107,13 @@ def phase_matrices(grid, phases, subsamples=PHASE_SUBSAMPLES):
 
 
 def grid_rays(grid):
-    """(r, μ, ground flag) of every grid ray (n_r·n_q,), and the shared cos φ (n_φ,)."""
+    """(r, μ, ground flag) of every grid ray (n_r·n_q,), their sun cosines (n_r·n_q, n_s) and
+    the shared cos φ (n_φ,)."""
     ray_r = np.repeat(grid.radii_m, grid.quad_mu.shape[1])
     ray_mu = grid.quad_mu.ravel()
     horizon = -np.sqrt(np.maximum(0.0, 1.0 - (grid.planet_radius_m / ray_r) ** 2))
-    return ray_r, ray_mu, ray_mu < horizon, np.cos(grid.azimuth_rad)
+    ray_mu_s = np.repeat(grid.mu_s, grid.quad_mu.shape[1], axis=0)
+    return ray_r, ray_mu, ray_mu < horizon, ray_mu_s, np.cos(grid.azimuth_rad)
 
 
 def ground_irradiance(grid, radiance):
@@ -141,9 +148,9 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
     grid = ms_grid.make_grid(optics.planet_radius_m, optics.top_radius_m, size)
     albedo = ms_transport.ground_albedo_spectrum(optics)
     matrices = phase_matrices(grid, optics.phases)
-    ray_r, ray_mu, hits, cos_phi = grid_rays(grid)
+    ray_r, ray_mu, hits, ray_mu_s, cos_phi = grid_rays(grid)
     sun = ms_transport.Source("sun", ground_albedo=albedo, lut=lut, phases=optics.phases)
-    radiance = transport(optics, ray_r, ray_mu, hits, grid.mu_s, cos_phi, sun, size.steps)
+    radiance = transport(optics, ray_r, ray_mu, hits, ray_mu_s, cos_phi, sun, size.steps)
     previous_ground = ground_irradiance(grid, radiance)
     ground_total = previous_ground.copy()
     ground_norms = [np.abs(previous_ground).sum(axis=0)]
@@ -168,9 +175,11 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
         if order >= int(max_order) or added < float(tolerance):
             break
         previous_node_norm = node_norm
-        source = ms_transport.Source("table", ground_albedo=albedo, tables=scattering, grid=grid,
-                                     ground_nodes_rad=grid.sun_zenith_rad, ground_irradiance=previous_ground)
-        radiance = transport(optics, ray_r, ray_mu, hits, grid.mu_s, cos_phi, source, size.steps)
+        normalised, log_scale = ms_grid.normalise(scattering)
+        source = ms_transport.Source("table", ground_albedo=albedo, tables=normalised, table_log_scale=log_scale,
+                                     grid=grid, ground_nodes_rad=grid.sun_zenith_rad[0],
+                                     ground_irradiance=previous_ground)
+        radiance = transport(optics, ray_r, ray_mu, hits, ray_mu_s, cos_phi, source, size.steps)
         before = previous_ground
         previous_ground = ground_irradiance(grid, radiance)
         ground_total += previous_ground
@@ -183,8 +192,9 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
         total += scattering * _tail_factor(node_norm, previous_node_norm)
         if len(ground_norms) > 1:
             ground_total += previous_ground * _tail_factor(np.abs(previous_ground), np.abs(before))
-    return AccurateTables(grid, optics.wavelengths_nm.copy(), total, ground_total, np.array(order_norms),
-                          np.array(ground_norms), order)
+    normalised, log_scale = ms_grid.normalise(total)
+    return AccurateTables(grid, optics.wavelengths_nm.copy(), normalised, log_scale, ground_total,
+                          np.array(order_norms), np.array(ground_norms), order)
 
 
 def _node_norms(tables):
@@ -202,6 +212,7 @@ def _tail_factor(norm, previous_norm, limit=MAX_TAIL_RATIO):
 
 def gather_source(tables, optics):
     """The transport source that adds the tables' multiple scattering to a view ray."""
-    return ms_transport.Source("table", ground_albedo=ms_transport.ground_albedo_spectrum(optics), tables=tables.scattering_ms,
-                               grid=tables.grid, ground_nodes_rad=tables.grid.sun_zenith_rad,
+    return ms_transport.Source("table", ground_albedo=ms_transport.ground_albedo_spectrum(optics),
+                               tables=tables.scattering_ms, table_log_scale=tables.log_scale,
+                               grid=tables.grid, ground_nodes_rad=tables.grid.sun_zenith_rad[0],
                                ground_irradiance=tables.ground_irradiance)

@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import common
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 3
 MEMORY_ENTRIES = 4
 
 _MEMORY = collections.OrderedDict()

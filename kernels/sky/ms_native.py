@@ -8,7 +8,7 @@ releases the GIL.
 import numpy as np
 
 from .. import _native
-from . import native
+from . import ms_transport, native
 
 MODES = {"sun": 0, "table": 1, "psi": 2, "unit": 3}
 
@@ -34,11 +34,12 @@ def transport_c(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_cos_ph
     rays = ray_r.size
     ray_mu = np.ascontiguousarray(ray_mu, dtype=np.float64).ravel()
     hits = np.ascontiguousarray(ray_hits_ground, dtype=np.uint8).ravel()
-    mu_s = np.ascontiguousarray(combo_mu_s, dtype=np.float64).ravel()
+    mu_s = np.ascontiguousarray(np.broadcast_to(np.asarray(combo_mu_s, dtype=np.float64),
+                                                (rays, np.shape(combo_mu_s)[-1])))
     cos_phi = np.ascontiguousarray(np.broadcast_to(np.asarray(combo_cos_phi, dtype=np.float64),
                                                    (rays, np.shape(combo_cos_phi)[-1])))
     wavelengths = optics.wavelengths_nm.size
-    out = np.zeros((rays, mu_s.size, cos_phi.shape[1], wavelengths))
+    out = np.zeros((rays, mu_s.shape[1], cos_phi.shape[1], wavelengths))
     if rays == 0:
         return out
     scattering = np.ascontiguousarray(optics.scattering_per_m, dtype=np.float64).reshape(-1, wavelengths)
@@ -52,10 +53,13 @@ def transport_c(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_cos_ph
         tables, lengths = np.zeros((1, 2)), np.zeros(scattering.shape[0], np.int32)
         lut = _dummy(3)
     table = _f64(source.tables, 6) if source.kind == "table" else _dummy(6)
-    sun_nodes = _f64(source.grid.sun_zenith_rad, 1) if source.kind == "table" else _dummy(1)
+    sun_nodes = _f64(source.grid.sun_offset_rad, 1) if source.kind == "table" else _dummy(1)
+    view_nodes = _f64(source.grid.view_zenith_rad, 1) if source.kind == "table" else _dummy(1)
+    log_scale = _f64(source.table_log_scale, 2) if source.kind == "table" else _dummy(2)
     psi = _f64(source.psi, 3) if source.kind == "psi" else _dummy(3)
     if source.kind in ("table", "psi"):
-        ground_nodes, ground = _f64(source.ground_nodes_rad, 1), _f64(source.ground_irradiance, 2)
+        ground_nodes = _f64(source.ground_nodes_rad, 1)
+        ground = _f64(ms_transport.ground_log(source.ground_irradiance), 2)
     else:
         ground_nodes, ground = _dummy(1), _dummy(2)
     arguments = (ray_r, ray_mu, hits, mu_s, cos_phi, float(optics.planet_radius_m), float(optics.top_radius_m),
@@ -63,6 +67,7 @@ def transport_c(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_cos_ph
                  np.ascontiguousarray(optics.layer_counts, dtype=np.int32), _f64(optics.extinction_per_m, 2),
                  scattering, np.ascontiguousarray(optics.scattering_species, dtype=np.int32),
                  _f64(optics.solar_irradiance_w_m2_nm, 1), _f64(albedo, 1), np.ascontiguousarray(lut),
-                 kinds, _f64(g, 1), _f64(tables, 2), lengths, table, sun_nodes, psi, ground_nodes, ground)
+                 kinds, _f64(g, 1), _f64(tables, 2), lengths, table, log_scale, sun_nodes, view_nodes, psi,
+                 ground_nodes, ground)
     native._run_split(lambda begin, stride: module.transport(out, *arguments, begin, stride), rays)
     return out

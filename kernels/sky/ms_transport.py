@@ -43,11 +43,12 @@ class Source:
     ground_albedo: np.ndarray = None           # (W,)
     lut: object = None                         # ColumnLUT (sun)
     phases: tuple = ()                         # per scattering species (sun)
-    tables: np.ndarray = None                  # (S, n_r, n_θ, n_φ, n_s, W) (table)
+    tables: np.ndarray = None                  # (S, n_r, n_θ, n_φ, n_s, W) normalised (table)
+    table_log_scale: np.ndarray = None         # (n_r, n_s) log of their scale (ms_grid.normalise)
     grid: object = None                        # ms_grid.Grid (table)
     psi: np.ndarray = None                     # (n_h, n_μs, W) (psi)
-    ground_nodes_rad: np.ndarray = None        # (n_g,) increasing sun zenith of the ground table
-    ground_irradiance: np.ndarray = None       # (n_g, W) W·m⁻²·nm⁻¹ (table, psi)
+    ground_nodes_rad: np.ndarray = None        # (n_g,) increasing sun zenith at the ground of the ground table
+    ground_irradiance: np.ndarray = None       # (n_g, W) W·m⁻²·nm⁻¹ (table, psi), > 0
 
 
 def ground_albedo_spectrum(optics):
@@ -79,12 +80,18 @@ def psi_lookup(psi, thickness_m, altitude_m, mu_s):
             + wh * ((1 - wm) * psi[ih + 1, im] + wm * psi[ih + 1, im + 1]))
 
 
+def ground_log(irradiance):
+    """log E floored at 1e-300: the ground table is interpolated in log (it falls by orders of
+    magnitude into the Earth's shadow, as the scattering tables do, ms_grid.normalise)."""
+    return np.log(np.maximum(irradiance, 1e-300))
+
+
 def ground_lookup(source, mu_s):
-    """G = (α/π)·E(μ_s) (…, W) by linear interpolation in sun zenith, ends clamped."""
+    """G = (α/π)·E(μ_s) (…, W), log-linear in the sun zenith at the ground, ends clamped."""
     i0, w = ms_grid._locate_nodes(np.arccos(np.clip(mu_s, -1.0, 1.0)), source.ground_nodes_rad)
     w = w[..., None]
-    table = source.ground_irradiance
-    return (source.ground_albedo / np.pi) * ((1.0 - w) * table[i0] + w * table[i0 + 1])
+    table = ground_log(source.ground_irradiance)
+    return (source.ground_albedo / np.pi) * np.exp((1.0 - w) * table[i0] + w * table[i0 + 1])
 
 
 def _source_at(optics, source, r, mu, mu_s, nu, rho, phase_values):
@@ -112,25 +119,26 @@ def _source_at(optics, source, r, mu, mu_s, nu, rho, phase_values):
     total = 0.0
     for s, k in enumerate(species):
         total = total + (rho[k][:, None, None, None] * betas[s]) * ms_grid.interpolate(source.tables[s], located)
-    return total
+    return total * ms_grid.interpolate_scale(source.table_log_scale, located)[..., None]
 
 
 def transport_numpy(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_cos_phi, source, steps):
-    """Radiance (rays, S, F, W) of rays (r, μ, ground flag) for sun cosines μ_s (S,) × cos φ (rays, F).
+    """Radiance (rays, S, F, W) of rays (r, μ, ground flag) for sun cosines μ_s (rays, S) × cos φ (rays, F).
 
-    ``combo_cos_phi`` gives each ray its own azimuths (a 1-D array is shared by all rays).
+    ``combo_mu_s`` and ``combo_cos_phi`` give each ray its own sun cosines and azimuths
+    (1-D arrays are shared by all rays).
     """
     ray_r = np.asarray(ray_r, dtype=np.float64)
     ray_mu = np.asarray(ray_mu, dtype=np.float64)
     hits = np.asarray(ray_hits_ground, dtype=bool)
-    mu_s0 = np.asarray(combo_mu_s, dtype=np.float64)
+    mu_s0 = np.broadcast_to(np.asarray(combo_mu_s, dtype=np.float64), (ray_r.size, np.shape(combo_mu_s)[-1]))
     cos_phi0 = np.broadcast_to(np.asarray(combo_cos_phi, dtype=np.float64), (ray_r.size, np.shape(combo_cos_phi)[-1]))
     planet, top = optics.planet_radius_m, optics.top_radius_m
     rays, wavelengths = ray_r.size, optics.wavelengths_nm.size
     sin_mu = np.sqrt(np.maximum(0.0, 1.0 - ray_mu ** 2))
     sin_s = np.sqrt(np.maximum(0.0, 1.0 - mu_s0 ** 2))
-    nu = np.clip(ray_mu[:, None, None] * mu_s0[None, :, None]
-                 + sin_mu[:, None, None] * sin_s[None, :, None] * cos_phi0[:, None, :], -1.0, 1.0)
+    nu = np.clip(ray_mu[:, None, None] * mu_s0[:, :, None]
+                 + sin_mu[:, None, None] * sin_s[:, :, None] * cos_phi0[:, None, :], -1.0, 1.0)
     phase_values = [phase(nu) for phase in source.phases] if source.kind == "sun" else None
     t_start = np.empty(rays)
     t_end = np.empty(rays)
@@ -140,7 +148,7 @@ def transport_numpy(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_co
     samples = [piece_samples(t_start[n], t_end[n], -ray_r[n] * ray_mu[n], int(steps)) for n in range(rays)]
     edges = np.stack([e for e, _ in samples])                          # (rays, 2 steps + 1)
     mids = np.stack([m for _, m in samples])                           # (rays, 2 steps)
-    out = np.zeros((rays, mu_s0.size, cos_phi0.shape[1], wavelengths))
+    out = np.zeros((rays, mu_s0.shape[1], cos_phi0.shape[1], wavelengths))
     transmittance = np.ones((rays, wavelengths))
     r0 = ray_r[:, None, None]
     for i in range(mids.shape[1]):
@@ -156,14 +164,14 @@ def transport_numpy(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_co
         segment = np.where(sigma_t > 0, -np.expm1(-tau) / safe, dt[:, None])
         weight = np.where((dt > 0)[:, None], transmittance * segment, 0.0)
         mu = np.clip((ray_r * ray_mu + t) / r, -1.0, 1.0)
-        mu_s = np.clip((r0 * mu_s0[None, :, None] + t[:, None, None] * nu) / r[:, None, None], -1.0, 1.0)
+        mu_s = np.clip((r0 * mu_s0[:, :, None] + t[:, None, None] * nu) / r[:, None, None], -1.0, 1.0)
         source_values = _source_at(optics, source, r, mu, mu_s, nu, rho, phase_values)
         out += weight[:, None, None, :] * source_values
         transmittance = transmittance * np.exp(-tau)
     if source.kind != "unit":
         reached = _reaches_ground(ray_r, ray_mu, hits, planet, top)
         if np.any(reached):
-            mu_g = np.clip((r0 * mu_s0[None, :, None] + t_end[:, None, None] * nu) / planet, -1.0, 1.0)
+            mu_g = np.clip((r0 * mu_s0[:, :, None] + t_end[:, None, None] * nu) / planet, -1.0, 1.0)
             if source.kind == "sun":
                 columns, shadow = source.lut.lookup(np.full(mu_g.shape, planet), mu_g)
                 sun_t = np.exp(-(columns @ optics.extinction_per_m)) * optics.solar_irradiance_w_m2_nm

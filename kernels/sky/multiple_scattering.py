@@ -28,8 +28,14 @@ from .. import limits
 from . import geometry, ms_accurate, ms_cache, ms_fast, ms_grid, ms_native, ms_transport
 
 METHODS = ("off", "fast", "accurate")
+# The method of ``multiple_scattering=None``: the default quality level's
+# (presets/quality/preview.toml and final.toml: accurate).
+DEFAULT_METHOD = "accurate"
 DEFAULT_GATHER_STEPS = 16            # per monotone piece of a view ray
-DEFAULT_BAKE_COARSENING = 2          # the bake gathers on a table with 1/2 the rows and columns
+# The bake gathers on its own 2D table, (sky rows, ground rows) × azimuth columns, whatever
+# the single-scattering table: multiple scattering varies slowly with direction, so it needs
+# a quarter of the day-time table's rays (measured in docs/NUMERICS.md).
+DEFAULT_GATHER_TABLE = ((48, 8), 16)
 # Seconds per term (a ray × combo × step × corner × species × wavelength multiply-add of the
 # table march), measured with bench/sky_ms.py --speed on the 2-core machine.
 SECONDS_PER_TERM = {"c": 1e-9, "numpy": 2e-8}
@@ -39,21 +45,21 @@ SECONDS_PER_TERM = {"c": 1e-9, "numpy": 2e-8}
 class Settings:
     """How the sky's multiple scattering is computed (see the module docstring)."""
 
-    method: str = "off"
+    method: str = "accurate"
     table_size: ms_grid.TableSize = ms_grid.TableSize()
     max_order: int = ms_accurate.DEFAULT_MAX_ORDER
     tolerance: float = ms_accurate.DEFAULT_TOLERANCE
     tail: bool = True
     fast_size: tuple = ms_fast.DEFAULT_LUT_SIZE
     gather_steps: int = DEFAULT_GATHER_STEPS
-    bake_coarsening: int = DEFAULT_BAKE_COARSENING
+    gather_table: tuple = DEFAULT_GATHER_TABLE
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"multiple_scattering: expected one of {list(METHODS)}, got {self.method!r}")
         if not isinstance(self.table_size, ms_grid.TableSize):
             raise ValueError(f"multiple_scattering.table_size: expected a TableSize, got {self.table_size!r}")
-        for name, low in (("max_order", 2), ("gather_steps", 1), ("bake_coarsening", 1)):
+        for name, low in (("max_order", 2), ("gather_steps", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"multiple_scattering.{name}: expected an integer >= {low}, got {value!r}")
@@ -61,10 +67,18 @@ class Settings:
             raise ValueError(f"multiple_scattering.tolerance: expected a finite number >= 0, got {self.tolerance!r}")
         if len(self.fast_size) != 2 or any(int(v) != v or v < 2 for v in self.fast_size):
             raise ValueError(f"multiple_scattering.fast_size: expected two integers >= 2, got {self.fast_size!r}")
+        try:
+            (sky_rows, ground_rows), columns = self.gather_table
+            valid = all(int(v) == v and v >= 2 for v in (sky_rows, ground_rows, columns))
+        except (TypeError, ValueError):
+            valid = False
+        if not valid:
+            raise ValueError(f"multiple_scattering.gather_table: expected ((sky rows, ground rows), columns), "
+                             f"integers >= 2, got {self.gather_table!r}")
 
     def as_dict(self):
         out = {"method": self.method, "gather_steps": int(self.gather_steps),
-               "bake_coarsening": int(self.bake_coarsening)}
+               "gather_table": [[int(v) for v in self.gather_table[0]], int(self.gather_table[1])]}
         if self.method == "accurate":
             out.update({"table_size": self.table_size.as_dict(), "max_order": int(self.max_order),
                         "tolerance": float(self.tolerance), "tail": bool(self.tail)})
@@ -76,14 +90,14 @@ class Settings:
         """The part of the settings the tables depend on (not the gather)."""
         out = self.as_dict()
         out.pop("gather_steps")
-        out.pop("bake_coarsening")
+        out.pop("gather_table")
         return out
 
 
 def settings_from(value):
     """A :class:`Settings` from None / "off" / "fast" / "accurate" / a Settings / a dict of fields."""
     if value is None:
-        return Settings()
+        return Settings(method=DEFAULT_METHOD)
     if isinstance(value, Settings):
         return value
     if isinstance(value, str):
@@ -97,6 +111,9 @@ def settings_from(value):
             fields["table_size"] = ms_grid.TableSize(**fields["table_size"])
         if "fast_size" in fields:
             fields["fast_size"] = tuple(fields["fast_size"])
+        if "gather_table" in fields:
+            (a, b), c = fields["gather_table"]
+            fields["gather_table"] = ((a, b), c)
         return Settings(**fields)
     raise ValueError(f"multiple_scattering: expected 'off', 'fast', 'accurate' or settings, got {value!r}")
 
@@ -120,7 +137,9 @@ def estimate(optics, settings, backend):
         table = species * size.altitudes * size.sun_zenith * size.view_zenith * size.azimuth * w
         field = size.altitudes * 2 * size.quadrature * size.sun_zenith * size.azimuth * w
         terms = settings.max_order * field * 2 * size.steps * species * 17
-        counts = {"multiple_scattering.table_size": (table, ms_grid.TableSize().altitudes * 20 * 25 * 9 * 2 * w),
+        default = ms_grid.TableSize()
+        counts = {"multiple_scattering.table_size": (table, 2 * w * default.altitudes * default.sun_zenith
+                                                     * default.view_zenith * default.azimuth),
                   "multiple_scattering.max_order": (settings.max_order, ms_accurate.DEFAULT_MAX_ORDER),
                   "wavelengths": (w, limits.default("wavelengths"))}
         return limits.Estimate("multiple-scattering tables", terms * SECONDS_PER_TERM[backend],
@@ -145,7 +164,8 @@ def tables(optics, settings, lut, *, backend="auto", cache_dir=None, progress=No
     if settings.method == "off":
         return None
     transport, used = _transport(backend)
-    key = ms_cache.content_key(optics, settings.table_key(), extra=(list(lut.shape), float(lut.table.sum()), used))
+    key = ms_cache.content_key(optics, settings.table_key(),
+                               extra=(list(lut.shape), float(lut.table.sum()), used, ms_grid.signature()))
     cached = ms_cache.memory_get(key)
     if cached is not None:
         return cached
@@ -167,7 +187,8 @@ def tables(optics, settings, lut, *, backend="auto", cache_dir=None, progress=No
 
 def _to_arrays(result):
     if isinstance(result, ms_accurate.AccurateTables):
-        return {"scattering_ms": result.scattering_ms, "ground_irradiance": result.ground_irradiance,
+        return {"scattering_ms": result.scattering_ms, "log_scale": result.log_scale,
+                "ground_irradiance": result.ground_irradiance,
                 "order_norms": result.order_norms, "ground_norms": result.ground_norms,
                 "orders": np.array(result.orders), "wavelengths_nm": result.wavelengths_nm}
     return {"psi": result.psi, "f_ms": result.f_ms, "ground_nodes_rad": result.ground_nodes_rad,
@@ -186,8 +207,10 @@ def _from_arrays(settings, optics, arrays):
                      size.sun_zenith, optics.wavelengths_nm.size)
             if arrays["scattering_ms"].shape != shape:
                 return None
+            if arrays["log_scale"].shape != (size.altitudes, size.sun_zenith):
+                return None
             return ms_accurate.AccurateTables(grid, arrays["wavelengths_nm"], arrays["scattering_ms"],
-                                              arrays["ground_irradiance"], arrays["order_norms"],
+                                              arrays["log_scale"], arrays["ground_irradiance"], arrays["order_norms"],
                                               arrays["ground_norms"], int(arrays["orders"]))
         if arrays["psi"].shape[:2] != tuple(settings.fast_size):
             return None
@@ -251,7 +274,7 @@ def scattering_density(result, optics, radius_m, mu, mu_s, cos_phi):
         located = ms_grid.locate(result.grid, radius, mu, mu_s, cos_phi)
         for s, k in enumerate(optics.scattering_species):
             total = total + rho[k][..., None] * betas[s] * ms_grid.interpolate(result.scattering_ms[s], located)
-        return total
+        return total * ms_grid.interpolate_scale(result.log_scale, located)[..., None]
     psi = ms_transport.psi_lookup(result.psi, optics.top_radius_m - optics.planet_radius_m,
                                   radius - optics.planet_radius_m, mu_s)
     for s, k in enumerate(optics.scattering_species):
@@ -263,16 +286,16 @@ def sky_table_rgb(result, optics, observer_radius_m, sun_dir, sky_rows, ground_r
                   settings, backend="auto"):
     """Multiply-scattered RGB radiance (V, A, 3) on the bake's 2D sky table (kernels.sky.table).
 
-    The gather runs on a table with ``settings.bake_coarsening`` times fewer rows (each of
-    the sky and ground parts, same crowding, both ending on the ground horizon) and columns,
-    and is interpolated linearly onto the bake's table in the grid coordinates u of
-    :func:`kernels.sky.table.zenith_grid` and in azimuth: multiple scattering varies slowly
-    with direction, so this costs a fraction of the single-scattering march.
+    The gather runs on its own table ``settings.gather_table`` (same crowding, both parts
+    ending on the ground horizon) and is interpolated linearly onto the bake's table in
+    the grid coordinates u of :func:`kernels.sky.table.zenith_grid` and in azimuth:
+    multiple scattering varies slowly with direction, so this costs a fraction of the
+    single-scattering march, whatever the bake's table.
     """
     from . import table
 
-    factor = int(settings.bake_coarsening)
-    coarse = (max(2, -(-sky_rows // factor)), max(2, -(-ground_rows // factor)), max(2, -(-azimuth_columns // factor)))
+    (gather_sky, gather_ground), gather_columns = settings.gather_table
+    coarse = (int(gather_sky), int(gather_ground), int(gather_columns))
     theta, hits, _ = table.zenith_grid(observer_radius_m, optics.planet_radius_m, coarse[0], coarse[1])
     phi = table.azimuth_grid(coarse[2])
     cos_phi = np.broadcast_to(np.cos(phi), (theta.size, phi.size))

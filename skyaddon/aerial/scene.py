@@ -40,7 +40,8 @@ from ...kernels.sky import aerial as aerial_kernel
 from ...kernels.sky import aerial_table
 from .. import properties, ranges, render_setup
 from ..sky import baked_sky_record, sky_inputs
-from ..sky.inputs import build_model
+from ..sky.bake import multiple_scattering_cache_dir
+from ..sky.inputs import build_model, multiple_scattering_setting
 from . import nodes, state
 
 PROBE_GRID = (48, 30)          # camera rays across the frame for the decision and the table's reach
@@ -156,7 +157,7 @@ def scene_atmosphere(scene):
     neglected = list((record or {}).get("neglected_species") or [])
     if neglected:
         model = model.with_density_multipliers({name: 0.0 for name in neglected})
-    return model, np.asarray(inputs["sun_direction"], dtype=float), inputs.get("multiple_scattering")
+    return model, np.asarray(inputs["sun_direction"], dtype=float), multiple_scattering_setting(inputs)
 
 
 def _own_group(scene):
@@ -195,7 +196,7 @@ def decide(scene, mode=None):
     # One march for the farthest rays at all their distances; each ray's own is the diagonal.
     result = aerial_kernel.aerial_perspective(atmosphere, wavelengths, (0.0, 0.0, camera_altitude_m(scene)),
                                               directions[order], visible[order], sun,
-                                              multiple_scattering=multiple)
+                                              multiple_scattering=multiple, cache_dir=multiple_scattering_cache_dir())
     rgb = result.transmittance_rgb[np.arange(order.size), np.arange(order.size)]      # (n, 3)
     luminance = rgb @ weights / weights.sum()
     worst_index = int(np.argmin(luminance))
@@ -220,7 +221,8 @@ def camera_table(atmosphere, altitude_m, sun, distance_m, multiple):
            repr(multiple))
     if key not in _TABLES:
         _TABLES[key] = aerial_table.camera_table(atmosphere, spectra.default_wavelengths_nm(WAVELENGTH_COUNT),
-                                                 altitude_m, sun, distance_m, multiple_scattering=multiple)
+                                                 altitude_m, sun, distance_m, multiple_scattering=multiple,
+                                                 cache_dir=multiple_scattering_cache_dir())
         while len(_TABLES) > 4:
             _TABLES.popitem(last=False)
     _TABLES.move_to_end(key)

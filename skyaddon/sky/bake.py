@@ -25,6 +25,12 @@ from .sun import _build_sun
 from .world import _build_world, _load_image
 
 
+def multiple_scattering_cache_dir():
+    """The folder of the multiple-scattering tables (per atmosphere and wavelength set, by content
+    hash; kernels.sky.ms_cache), shared by the sky bake and the aerial perspective."""
+    return paths.cache_dir("sky-tables")
+
+
 def _read_sidecar(json_path):
     try:
         with open(json_path, encoding="utf-8") as handle:
@@ -77,8 +83,11 @@ def bake_sky_file(scene, progress=None, inputs=None, find_only=False):
         width, height = call.width, call.height
         t1 = time.perf_counter()
         try:
+            # The multiple-scattering tables (per atmosphere and wavelength set) are cached
+            # beside the baked skies, in the extension's user cache.
             bake = sky_kernel.bake_equirect(call.model, call.sun_dir, width, height, progress=progress,
-                                            memory_limit_bytes=common.memory_limit_bytes(), **call.kwargs)
+                                            memory_limit_bytes=common.memory_limit_bytes(),
+                                            cache_dir=multiple_scattering_cache_dir(), **call.kwargs)
         except MemoryError as exc:
             # The kernel states the bytes needed; say which setting to lower.
             raise type(exc)(f"texture_width: {exc}") from None

@@ -26,7 +26,7 @@ from .. import quality as quality_presets
 
 WORKING_SPACE = "Linear Rec.709"
 # Bumped whenever what the JSON sidecar records changes, so old cache entries re-bake.
-SIDECAR_VERSION = 4
+SIDECAR_VERSION = 5
 # Share of scene.skyaddon.sky_tolerance given to the sky settings' quadrature error; the
 # rest goes to the species left out (the two add at most).
 TOLERANCE_SHARE = 0.5
@@ -92,6 +92,41 @@ def sky_quality_settings(tolerance):
     return dict(_SKY_QUALITY_CACHE[key])
 
 
+def multiple_scattering_choice(quality, choice=None):
+    """{"method", "orders"} of the sky's multiple scattering (kernels.sky.multiple_scattering).
+
+    With a sky tolerance, the method and order count that ``choose_sky_quality`` chose with
+    the rest of the settings; otherwise the quality level's ``[sky]`` (preview and final:
+    accurate, 8 orders).
+    """
+    if choice and "multiple_scattering" in choice:
+        return {"method": choice["multiple_scattering"], "orders": int(choice["orders"])}
+    preset = quality_presets.load_quality(quality)
+    return {"method": preset.sky_multiple_scattering, "orders": int(preset.sky_multiple_scattering_orders)}
+
+
+def multiple_scattering_setting(inputs):
+    """The kernels' ``multiple_scattering=`` argument for these sky inputs (the one conversion of
+    inputs["multiple_scattering"]; the sky bake and the aerial perspective both use it)."""
+    multiple = inputs.get("multiple_scattering")
+    if not multiple:
+        return "off"
+    return {"method": multiple["method"], "max_order": int(multiple["orders"])}
+
+
+def multiple_scattering_expected_error(method, orders):
+    """The measured max relative error (worst situation) of a multiple-scattering setting, or
+    None when the table has no such row (kernels/data/measured_sky_errors.toml)."""
+    try:
+        rows = quality_model.load_measured_multiple_scattering_errors()
+    except (OSError, ValueError):
+        return None
+    for row in rows:
+        if row["multiple_scattering"] == method and (method != "accurate" or int(row["orders"]) == int(orders)):
+            return float(row["relative_max"])
+    return None
+
+
 def _preset_file_digest(folder, name):
     """sha256 of ``presets/<folder>/<name>.toml`` if it exists (a preset edit re-bakes)."""
     path = common.preset_path(folder, name)
@@ -138,6 +173,7 @@ def sky_inputs(scene, sun_dir=None, sky_settings=None):
         choice = sky_quality_settings(tolerance) if sky_settings is None else sky_settings
         inputs["sky_settings"] = None if not choice else {
             key: choice[key] for key in ("wavelengths", "view_steps", "table", "expected_error")}
+        inputs["multiple_scattering"] = multiple_scattering_choice(settings.quality, choice)
     else:
         inputs["turbidity"] = round(float(settings.turbidity), 9)
     inputs["kernel_version"] = getattr(kernels, "KERNEL_VERSION", "0")
@@ -200,6 +236,8 @@ def kernel_call(inputs):
     if settings:
         kwargs.update(quality_model.SkySettings(settings["wavelengths"], settings["view_steps"],
                                                 settings["table"]).bake_arguments())
+    if inputs["model"] == "PHYSICAL":
+        kwargs["multiple_scattering"] = multiple_scattering_setting(inputs)
     return KernelCall(model, sun_dir, inputs["width"], inputs["height"], kwargs, neglected)
 
 

@@ -112,7 +112,8 @@ class TimeLapseSky:
     # --- the bakes ---------------------------------------------------------------------------
     def _inputs(self, elevation_deg, azimuth_deg=BAKED_AZIMUTH_DEG):
         settings = None if self.choice is None else {
-            key: self.choice[key] for key in ("wavelengths", "view_steps", "table", "expected_error")}
+            key: self.choice[key] for key in ("wavelengths", "view_steps", "table", "expected_error",
+                                              "multiple_scattering", "orders")}
         return sky_inputs(self.scene, sun_dir=convert.sun_vector(elevation_deg, azimuth_deg),
                           sky_settings=settings if settings else {})
 

@@ -82,23 +82,25 @@ typedef struct {
     const int *kinds, *lengths;
     const double *g, *phase_tables;
     int phase_stride;
-    const double *tables; /* (Sc, n_r, n_v, n_a, n_s, W) */
+    const double *tables; /* (Sc, n_r, n_v, n_a, n_s, W), normalised */
+    const double *log_scale; /* (n_r, n_s): log of the tables' scale (ms_grid.normalise) */
     int n_r, n_s, n_v, n_a;
-    const double *sun_nodes;
+    const double *sun_nodes; /* (n_s) increasing offsets u = theta_s - theta_h(r), radians */
+    const double *view_nodes; /* (n_v) increasing view zenith angles, radians (crowded at the horizon) */
     const double *psi; /* (n_h, n_m, W) */
     int n_h, n_m;
-    const double *ground_nodes, *ground; /* (n_g), (n_g, W) */
+    const double *ground_nodes, *ground; /* (n_g), (n_g, W) log of the ground irradiance */
     int n_g;
 } Context;
 
-/* G = (albedo/pi) E(mu_s) at the ground, linear in sun zenith. */
+/* G = (albedo/pi) E(mu_s) at the ground, log-linear in sun zenith (ms_transport.ground_lookup). */
 static void ground_radiance(const Context *c, double mu_s, double *out)
 {
     double w;
     int i = locate_nodes(acos(clamp(mu_s, -1.0, 1.0)), c->ground_nodes, c->n_g, &w);
     const double *a = c->ground + (size_t)i * c->W, *b = a + c->W;
     for (int k = 0; k < c->W; k++) {
-        out[k] = c->albedo[k] / PI * ((1.0 - w) * a[k] + w * b[k]);
+        out[k] = c->albedo[k] / PI * exp((1.0 - w) * a[k] + w * b[k]);
     }
 }
 
@@ -168,8 +170,9 @@ static void add_source(const Context *c, double r, double mu, double mu_s, doubl
     double altitude = clamp(r - c->planet, 0.0, thickness);
     double wr, ws, wv, wa;
     int ir = locate_uniform(sqrt(altitude / thickness), c->n_r, &wr);
-    int js = locate_nodes(acos(clamp(mu_s, -1.0, 1.0)), c->sun_nodes, c->n_s, &ws);
-    int kv = locate_uniform(acos(clamp(mu, -1.0, 1.0)) / PI, c->n_v, &wv);
+    double horizon = 0.5 * PI + acos(clamp(c->planet / (r > c->planet ? r : c->planet), -1.0, 1.0));
+    int js = locate_nodes(acos(clamp(mu_s, -1.0, 1.0)) - horizon, c->sun_nodes, c->n_s, &ws);
+    int kv = locate_nodes(acos(clamp(mu, -1.0, 1.0)), c->view_nodes, c->n_v, &wv);
     int la = locate_uniform(acos(cos_azimuth(mu, mu_s, nu)) / PI, c->n_a, &wa);
     size_t stride_s = (size_t)W, stride_a = stride_s * c->n_s, stride_v = stride_a * c->n_a;
     size_t stride_r = stride_v * c->n_v, stride_species = stride_r * c->n_r;
@@ -192,6 +195,8 @@ static void add_source(const Context *c, double r, double mu, double mu_s, doubl
             }
         }
     }
+    const double *ls = c->log_scale + (size_t)ir * c->n_s + js;
+    double scale = exp((1 - wr) * ((1 - ws) * ls[0] + ws * ls[1]) + wr * ((1 - ws) * ls[c->n_s] + ws * ls[c->n_s + 1]));
     double *value = scratch;
     for (int s = 0; s < c->Sc; s++) {
         double density = rho[c->species[s]];
@@ -214,7 +219,7 @@ static void add_source(const Context *c, double r, double mu, double mu_s, doubl
         }
         const double *beta = c->scattering + (size_t)s * W;
         for (int k = 0; k < W; k++) {
-            acc[k] += weight[k] * (density * beta[k]) * value[k];
+            acc[k] += weight[k] * (density * beta[k]) * value[k] * scale;
         }
     }
 }
@@ -340,17 +345,19 @@ static void march_ray(const Context *c, double r0, double mu0, int hits, const d
 static PyObject *ms_transport(PyObject *self, PyObject *args)
 {
     PyArrayObject *out_a, *ray_r_a, *ray_mu_a, *hits_a, *mu_s_a, *cos_phi_a, *layers_a, *counts_a, *ext_a, *sca_a,
-        *species_a, *solar_a, *albedo_a, *lut_a, *kinds_a, *g_a, *ptables_a, *plengths_a, *tables_a, *sun_nodes_a,
+        *species_a, *solar_a, *albedo_a, *lut_a, *kinds_a, *g_a, *ptables_a, *plengths_a, *tables_a, *log_scale_a,
+        *sun_nodes_a, *view_nodes_a,
         *psi_a, *ground_nodes_a, *ground_a;
     double planet, top;
     int steps, mode, begin, stride;
-    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!ddiiO!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!ii", &PyArray_Type, &out_a,
+    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!ddiiO!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!ii", &PyArray_Type, &out_a,
                           &PyArray_Type, &ray_r_a, &PyArray_Type, &ray_mu_a, &PyArray_Type, &hits_a, &PyArray_Type,
                           &mu_s_a, &PyArray_Type, &cos_phi_a, &planet, &top, &steps, &mode, &PyArray_Type, &layers_a,
                           &PyArray_Type, &counts_a, &PyArray_Type, &ext_a, &PyArray_Type, &sca_a, &PyArray_Type,
                           &species_a, &PyArray_Type, &solar_a, &PyArray_Type, &albedo_a, &PyArray_Type, &lut_a,
                           &PyArray_Type, &kinds_a, &PyArray_Type, &g_a, &PyArray_Type, &ptables_a, &PyArray_Type,
-                          &plengths_a, &PyArray_Type, &tables_a, &PyArray_Type, &sun_nodes_a, &PyArray_Type, &psi_a,
+                          &plengths_a, &PyArray_Type, &tables_a, &PyArray_Type, &log_scale_a, &PyArray_Type,
+                          &sun_nodes_a, &PyArray_Type, &view_nodes_a, &PyArray_Type, &psi_a,
                           &PyArray_Type, &ground_nodes_a, &PyArray_Type, &ground_a, &begin, &stride)) {
         return NULL;
     }
@@ -359,14 +366,15 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     if (!check_output(out_a, NPY_FLOAT64, 4, FUNCTION, "out") || !check_split(begin, stride, FUNCTION)
         || !unpack_atmosphere(layers_a, counts_a, planet, top, &c.atmosphere, FUNCTION) || !check_array(ray_r_a, NPY_FLOAT64, 1, "ray_r")
         || !check_array(ray_mu_a, NPY_FLOAT64, 1, "ray_mu") || !check_input(hits_a, NPY_UINT8, 1, FUNCTION, "ray_hits_ground")
-        || !check_array(mu_s_a, NPY_FLOAT64, 1, "mu_s") || !check_array(cos_phi_a, NPY_FLOAT64, 2, "cos_phi")
+        || !check_array(mu_s_a, NPY_FLOAT64, 2, "mu_s") || !check_array(cos_phi_a, NPY_FLOAT64, 2, "cos_phi")
         || !check_array(ext_a, NPY_FLOAT64, 2, "extinction") || !check_array(sca_a, NPY_FLOAT64, 2, "scattering")
         || !check_input(species_a, NPY_INT32, 1, FUNCTION, "scattering_species")
         || !check_array(solar_a, NPY_FLOAT64, 1, "solar") || !check_array(albedo_a, NPY_FLOAT64, 1, "albedo")
         || !check_array(lut_a, NPY_FLOAT64, 3, "lut") || !check_input(kinds_a, NPY_INT32, 1, FUNCTION, "phase_kinds")
         || !check_array(g_a, NPY_FLOAT64, 1, "phase_g") || !check_array(ptables_a, NPY_FLOAT64, 2, "phase_tables")
         || !check_input(plengths_a, NPY_INT32, 1, FUNCTION, "phase_lengths")
-        || !check_array(tables_a, NPY_FLOAT64, 6, "tables") || !check_array(sun_nodes_a, NPY_FLOAT64, 1, "sun_nodes")
+        || !check_array(tables_a, NPY_FLOAT64, 6, "tables") || !check_array(log_scale_a, NPY_FLOAT64, 2, "log_scale") || !check_array(sun_nodes_a, NPY_FLOAT64, 1, "sun_nodes")
+        || !check_array(view_nodes_a, NPY_FLOAT64, 1, "view_nodes")
         || !check_array(psi_a, NPY_FLOAT64, 3, "psi") || !check_array(ground_nodes_a, NPY_FLOAT64, 1, "ground_nodes")
         || !check_array(ground_a, NPY_FLOAT64, 2, "ground_irradiance")) {
         return NULL;
@@ -382,7 +390,7 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     int K = c.atmosphere.species;
     int bad = mode < MODE_SUN || mode > MODE_UNIT || N < 0 || c.S < 1 || c.F < 1 || c.W < 1 || steps < 1
               || c.Sc > MAX_SPECIES || PyArray_DIM(ray_r_a, 0) != N
-              || PyArray_DIM(ray_mu_a, 0) != N || PyArray_DIM(hits_a, 0) != N || PyArray_DIM(mu_s_a, 0) != c.S
+              || PyArray_DIM(ray_mu_a, 0) != N || PyArray_DIM(hits_a, 0) != N || PyArray_DIM(mu_s_a, 0) != N || PyArray_DIM(mu_s_a, 1) != c.S
               || PyArray_DIM(cos_phi_a, 0) != N || PyArray_DIM(cos_phi_a, 1) != c.F
               || PyArray_DIM(ext_a, 0) != K || PyArray_DIM(ext_a, 1) != c.W || PyArray_DIM(sca_a, 0) != c.Sc
               || (c.Sc > 0 && PyArray_DIM(sca_a, 1) != c.W) || PyArray_DIM(solar_a, 0) != c.W
@@ -405,7 +413,9 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     if (!bad && mode == MODE_TABLE) {
         bad = PyArray_DIM(tables_a, 0) != c.Sc || PyArray_DIM(tables_a, 5) != c.W || PyArray_DIM(tables_a, 1) < 2
               || PyArray_DIM(tables_a, 2) < 2 || PyArray_DIM(tables_a, 3) < 2 || PyArray_DIM(tables_a, 4) < 2
-              || PyArray_DIM(sun_nodes_a, 0) != PyArray_DIM(tables_a, 4);
+              || PyArray_DIM(sun_nodes_a, 0) != PyArray_DIM(tables_a, 4)
+              || PyArray_DIM(view_nodes_a, 0) != PyArray_DIM(tables_a, 2)
+              || PyArray_DIM(log_scale_a, 0) != PyArray_DIM(tables_a, 1) || PyArray_DIM(log_scale_a, 1) != PyArray_DIM(tables_a, 4);
     }
     if (!bad && mode == MODE_PSI) {
         bad = PyArray_DIM(psi_a, 0) < 2 || PyArray_DIM(psi_a, 1) < 2 || PyArray_DIM(psi_a, 2) != c.W;
@@ -418,6 +428,10 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
         const double *nodes = (const double *)PyArray_DATA(sun_nodes_a);
         for (npy_intp i = 1; i < PyArray_DIM(sun_nodes_a, 0); i++) {
             bad |= !(nodes[i] > nodes[i - 1]);
+        }
+        const double *views = (const double *)PyArray_DATA(view_nodes_a);
+        for (npy_intp i = 1; i < PyArray_DIM(view_nodes_a, 0); i++) {
+            bad |= !(views[i] > views[i - 1]);
         }
     }
     if (!bad && (mode == MODE_TABLE || mode == MODE_PSI)) {
@@ -447,11 +461,13 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     c.phase_tables = (const double *)PyArray_DATA(ptables_a);
     c.phase_stride = (int)PyArray_DIM(ptables_a, 1);
     c.tables = (const double *)PyArray_DATA(tables_a);
+    c.log_scale = (const double *)PyArray_DATA(log_scale_a);
     c.n_r = (int)PyArray_DIM(tables_a, 1);
     c.n_v = (int)PyArray_DIM(tables_a, 2);
     c.n_a = (int)PyArray_DIM(tables_a, 3);
     c.n_s = (int)PyArray_DIM(tables_a, 4);
     c.sun_nodes = (const double *)PyArray_DATA(sun_nodes_a);
+    c.view_nodes = (const double *)PyArray_DATA(view_nodes_a);
     c.psi = (const double *)PyArray_DATA(psi_a);
     c.n_h = (int)PyArray_DIM(psi_a, 0);
     c.n_m = (int)PyArray_DIM(psi_a, 1);
@@ -471,7 +487,7 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     double *nu = work + (size_t)c.W * 7;
     double *phase = nu + combos;
     for (Py_ssize_t n = begin; n < N; n += stride) {   /* Py_ssize_t: begin + stride may pass INT_MAX */
-        march_ray(&c, ray_r[n], ray_mu[n], hits[n] != 0, mu_s, cos_phi + (size_t)n * c.F, steps,
+        march_ray(&c, ray_r[n], ray_mu[n], hits[n] != 0, mu_s + (size_t)n * c.S, cos_phi + (size_t)n * c.F, steps,
                   out + (size_t)n * combos * c.W, work, nu, phase);
     }
     Py_END_ALLOW_THREADS

@@ -1,0 +1,247 @@
+"""Multiple-scattering benchmark: convergence, accuracy and speed (docs/NUMERICS.md, BENCHMARKS.md).
+
+Sections (each prints a Markdown table and writes bench/out/sky_ms_<section>.json):
+
+``--convergence``
+    The accurate method against the Monte Carlo reference (tests/reference) at chosen
+    directions, as the table size and the order count grow: it must approach the MC
+    value to within the MC's own noise.  MC estimates are cached in bench/out/ (seeded).
+``--accuracy``
+    The default settings (accurate and fast) against a converged accurate solution
+    (the largest table, 16 orders, 48 gather steps per piece) over sun zenith 0–90°, view
+    zenith 0–89°, observers at 0, 1 and 10 km, ground albedo 0.1 and 0.3, plus twilight
+    suns at −2°, −6° and −10°: median and max relative spectral radiance error; and the
+    converged solution against the MC reference at a subset (6 directions × 4
+    wavelengths per case).
+``--speed``
+    The 512×256 bake with multiple scattering off / fast / accurate (tables cached, and
+    cold), the accurate tables of a new atmosphere at 32 wavelengths, and Blender 5.0's
+    own Single and Multiple Scattering precompute in the same run (bench/sky.py's
+    method), with the machine load.
+
+    .venv/bin/python bench/sky_ms.py --speed          # about a minute
+    .venv/bin/python bench/sky_ms.py --accuracy       # 10–30 minutes on 2 shared cores
+    .venv/bin/python bench/sky_ms.py --convergence    # 20–60 minutes (MC)
+"""
+import argparse
+import importlib.util
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in sys.path:  # a script in bench/, run as `python bench/sky_ms.py`
+    sys.path.insert(0, REPO)
+
+from kernels import atmosphere, sky  # noqa: E402
+from kernels.sky import ms_cache, ms_grid, multiple_scattering as ms, optical_depth  # noqa: E402
+from kernels.sky.optics import build_optics  # noqa: E402
+from tests.reference import monte_carlo  # noqa: E402
+
+OUT = os.path.join(REPO, "bench", "out")
+WAVELENGTHS = np.linspace(360.0, 830.0, 32)[::6]          # 6 of the default 32 (each λ is independent)
+CONVERGED_SIZE = ms_grid.TableSize(24, 48, 49, 21, 16, 32)
+CONVERGED = ms.Settings("accurate", table_size=CONVERGED_SIZE, max_order=16, tolerance=0.0, gather_steps=48)
+SIZES = {"8x12x13x7 q4 s8": ms_grid.TableSize(8, 12, 13, 7, 4, 8), "default": ms_grid.TableSize(),
+         "16x28x37x13 q12 s24": ms_grid.TableSize(16, 28, 37, 13, 12, 24), "converged": CONVERGED_SIZE}
+SUN_ZENITHS = (0.0, 30.0, 60.0, 75.0, 85.0, 90.0)
+TWILIGHT = (-2.0, -6.0, -10.0)
+ALTITUDES = (0.0, 1000.0, 10000.0)
+ALBEDOS = (0.1, 0.3)
+
+
+def load():
+    return os.getloadavg()
+
+
+def header():
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, NumPy {np.__version__}; load average {load()[0]:.2f}")
+
+
+def directions(count=150, horizon=30, seed=4):
+    """Upper-hemisphere views: ``count`` uniform in solid angle, ``horizon`` at 80–89° zenith."""
+    rng = np.random.default_rng(seed)
+    cos_zenith = np.concatenate([rng.uniform(np.cos(np.radians(89.0)), 1.0, count),
+                                 np.cos(np.radians(rng.uniform(80.0, 89.0, horizon)))])
+    phi = rng.uniform(-np.pi, np.pi, cos_zenith.size)
+    sin = np.sqrt(1.0 - cos_zenith ** 2)
+    return np.stack([sin * np.cos(phi), sin * np.sin(phi), cos_zenith], axis=-1)
+
+
+def radiance(model, views, sun, altitude, settings):
+    return sky.spectral_radiance(model, WAVELENGTHS, views, sun, altitude, multiple_scattering=settings,
+                                 time_limit_s=float("inf"))
+
+
+def relative(values, reference):
+    return np.abs(values / np.maximum(reference, 1e-30) - 1.0)
+
+
+def mc_cached(name, model, views, sun, altitude, paths, seed, wavelengths=WAVELENGTHS[::2]):
+    """Monte Carlo radiance (mean, standard error) cached in bench/out/mc_<name>.npz."""
+    path = os.path.join(OUT, f"mc_{name}.npz")
+    if os.path.isfile(path):
+        data = np.load(path)
+        if data["paths"] == paths and np.array_equal(data["views"], views):
+            return data["mean"], data["error"]
+    result = monte_carlo.radiance(model, wavelengths, views, sun, altitude, paths=paths, seed=seed)
+    os.makedirs(OUT, exist_ok=True)
+    np.savez(path, mean=result.radiance, error=result.standard_error, views=views, paths=paths)
+    return result.radiance, result.standard_error
+
+
+def mc_views():
+    return np.array([sky.sun_direction(e, a) for e, a in [(90, 0), (10, 180), (30, 90), (2, 0), (5, 20), (45, 300)]])
+
+
+MC_CASES = [  # (name, albedo, sun elevation, altitude)
+    ("a03_s60_h0", 0.3, 60.0, 0.0), ("a01_s10_h0", 0.1, 10.0, 0.0), ("a03_s30_h10k", 0.3, 30.0, 10000.0),
+    ("a01_s5_h1k", 0.1, 5.0, 1000.0), ("a03_sm4_h0", 0.3, -4.0, 0.0)]
+
+
+def convergence(paths):
+    base = atmosphere.load_preset("earth-clear")
+    views = mc_views()
+    rows = []
+    for name, albedo, elevation, altitude in MC_CASES:
+        model = base.with_ground_albedo(albedo)
+        sun = sky.sun_direction(elevation, 0.0)
+        started = time.perf_counter()
+        mean, error = mc_cached(name, model, views, sun, altitude, paths, seed=17)
+        mc_seconds = time.perf_counter() - started
+        noise = float(np.median(error / mean))
+        for label, size in SIZES.items():
+            for orders in ((2, 3, 4, 6, 8, 16) if label == "default" else (16,)):
+                settings = ms.Settings("accurate", table_size=size, max_order=orders, tolerance=0.0,
+                                       gather_steps=48 if label == "converged" else ms.DEFAULT_GATHER_STEPS)
+                value = sky.spectral_radiance(model, WAVELENGTHS[::2], views, sun, altitude,
+                                              multiple_scattering=settings, time_limit_s=float("inf"))
+                err = relative(value, mean)
+                rows.append({"case": name, "size": label, "orders": orders, "median": float(np.median(err)),
+                             "max": float(err.max()), "mc_noise_median": noise, "mc_seconds": mc_seconds})
+                print(f"| {name} | {label} | {orders} | {np.median(err):.2%} | {err.max():.2%} | {noise:.2%} |",
+                      flush=True)
+        off = sky.spectral_radiance(model, WAVELENGTHS[::2], views, sun, altitude, multiple_scattering="off")
+        err = relative(off, mean)
+        rows.append({"case": name, "size": "off", "orders": 1, "median": float(np.median(err)), "max": float(err.max()),
+                     "mc_noise_median": noise})
+        print(f"| {name} | single scattering | 1 | {np.median(err):.2%} | {err.max():.2%} | {noise:.2%} |", flush=True)
+    return rows
+
+
+QUICK_CONVERGED = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 21, 12, 24), max_order=12,
+                              tolerance=0.0, gather_steps=48)
+
+
+def accuracy(quick=False):
+    """``quick``: 4 wavelengths, 100 + 20 directions, and the reference of bench/tradeoffs_ms.py
+    (20×40×37×21 tables, 12 + 12 Gauss nodes, 24 steps, 12 orders + tail, 48 gather steps)."""
+    global WAVELENGTHS
+    reference_settings = CONVERGED
+    if quick:
+        WAVELENGTHS = np.linspace(360.0, 830.0, 32)[2::9]
+        reference_settings = QUICK_CONVERGED
+    base = atmosphere.load_preset("earth-clear")
+    views = directions(100, 20) if quick else directions()
+    rows = []
+    for albedo in ALBEDOS:
+        model = base.with_ground_albedo(albedo)
+        for altitude in ALTITUDES:
+            for zenith in SUN_ZENITHS + tuple(90.0 - e for e in TWILIGHT):
+                sun = sky.sun_direction(90.0 - zenith, 0.0)
+                reference = radiance(model, views, sun, altitude, reference_settings)
+                row = {"albedo": albedo, "altitude_m": altitude, "sun_zenith_deg": zenith}
+                for method in ("accurate", "fast", "off"):
+                    err = relative(radiance(model, views, sun, altitude, method), reference)
+                    row[method] = {"median": float(np.median(err)), "max": float(err.max()),
+                                   "p95": float(np.percentile(err, 95))}
+                rows.append(row)
+                print(f"| {albedo} | {altitude:.0f} | {zenith:.0f} | {row['accurate']['median']:.2%} | "
+                      f"{row['accurate']['max']:.2%} | {row['fast']['median']:.2%} | {row['fast']['max']:.2%} | "
+                      f"{row['off']['median']:.1%} |", flush=True)
+    return rows
+
+
+def timed(function, repeats=3):
+    best, value = float("inf"), None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        value = function()
+        best = min(best, time.perf_counter() - started)
+    return best, value
+
+
+def blender_precompute():
+    spec = importlib.util.spec_from_file_location("bench_sky", os.path.join(REPO, "bench", "sky.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return {kind: module.blender_precompute_seconds(kind) for kind in ("SINGLE_SCATTERING", "MULTIPLE_SCATTERING")}
+
+
+def speed():
+    model = atmosphere.load_preset("earth-clear")
+    results = {"load_before": load()}
+    rows = []
+    for elevation in (30.0, 3.0, -4.0):
+        sun = sky.sun_direction(elevation, 250.0)
+        for method in ("off", "fast", "accurate"):
+            sky.bake_equirect(model, sun, 512, 256, multiple_scattering=method)      # tables into memory
+
+            def bake():
+                optical_depth.clear_lut_cache()
+                return sky.bake_equirect(model, sun, 512, 256, multiple_scattering=method)
+            warm, _ = timed(bake)
+
+            def cold_bake():
+                ms_cache.clear_memory()
+                return bake()
+            cold, _ = timed(cold_bake, repeats=1 if method == "accurate" else 3)
+            rows.append({"sun_elevation_deg": elevation, "method": method, "warm_s": warm, "cold_s": cold})
+            print(f"| {elevation:g}° | {method} | {warm:.3f} | {cold:.3f} |", flush=True)
+    optics = build_optics(model, np.linspace(360.0, 830.0, 32))
+    lut = optical_depth.column_lut(optics)
+    ms_cache.clear_memory()
+    started, cpu = time.perf_counter(), time.process_time()
+    tables = ms.tables(optics, "accurate", lut)
+    results["accurate_tables_32wl"] = {"wall_s": time.perf_counter() - started, "cpu_s": time.process_time() - cpu,
+                                       "orders": tables.orders}
+    ms_cache.clear_memory()
+    started = time.perf_counter()
+    ms.tables(optics, "fast", lut)
+    results["fast_tables_32wl_s"] = time.perf_counter() - started
+    results["bakes"] = rows
+    results["blender"] = blender_precompute()
+    results["load_after"] = load()
+    print(json.dumps({k: v for k, v in results.items() if k != "bakes"}, indent=1, default=float))
+    return results
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--convergence", action="store_true")
+    parser.add_argument("--accuracy", action="store_true")
+    parser.add_argument("--speed", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="--accuracy on 4 wavelengths, fewer directions and a "
+                                                              "cheaper reference")
+    parser.add_argument("--paths", type=int, default=200000, help="MC paths per direction and wavelength")
+    args = parser.parse_args()
+    header()
+    os.makedirs(OUT, exist_ok=True)
+    for name, enabled, function in (("speed", args.speed, speed),
+                                    ("accuracy", args.accuracy, lambda: accuracy(args.quick)),
+                                    ("convergence", args.convergence, lambda: convergence(args.paths))):
+        if enabled:
+            started = time.perf_counter()
+            result = function()
+            with open(os.path.join(OUT, f"sky_ms_{name}.json"), "w") as stream:
+                json.dump({"result": result, "seconds": time.perf_counter() - started, "load": load()}, stream,
+                          indent=1, default=float)
+
+
+if __name__ == "__main__":
+    main()
