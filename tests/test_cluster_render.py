@@ -6,7 +6,7 @@ it, each with a fresh Blender user folder (so its bake cache starts empty), and 
 worker processes with one of their own, as if on another machine:
 
 1. the serial reference: ``python -m skyaddon render --frames 60,59,58,57,-19 --sky-tolerance
-   0.05`` (32×20, 2 samples, a 32×16 sky, four tiny clouds): the time-lapse plan bakes three key
+   0.1`` (32×20, 2 samples, a 32×16 sky, four tiny clouds): the time-lapse plan bakes three key
    skies, interpolates one frame between two of them and bakes nothing for the night frame,
    which keeps the exposure of the lit frame before it; its bakes go to a ``--cache`` folder, and
    the assembled scene is saved (``--save-blend``);
@@ -49,7 +49,7 @@ pytestmark = [pytest.mark.blender, pytest.mark.render]
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--scene", "skyline-sunset", "--width", "32", "--height", "20", "--samples", "2",
         "--sky-texture-width", "32", "--voxel-size", "80"]
-SWEEP = [*TINY, "--sky-tolerance", "0.05", "--frames", "60,59,58,57,-19"]
+SWEEP = [*TINY, "--sky-tolerance", "0.1", "--frames", "60,59,58,57,-19"]   # above the floor of a whole sky
 KINDS = ["bake", "interpolate", "bake", "bake", "night"]
 NAMES = [f"skyline-sunset_f{i:03d}" for i in range(len(KINDS))]
 RENDER = ["-m", "skyaddon", "render"]
