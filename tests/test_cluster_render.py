@@ -413,6 +413,35 @@ def test_the_serial_plans_bakes_are_made_once_each_and_fetched_by_the_frames(run
     assert {os.path.basename(c["path"]) for c in report["clouds"]} == {n for n in names if n.endswith(".vdb")}
 
 
+def _tables_computed_by_tasks(report):
+    """The multiple-scattering tables each task of a cluster report computed itself."""
+    return ([(f["name"], f.get("multiple_scattering_computed")) for f in report["frames"] if f["status"] == "done"
+             and not f.get("resumed")] +
+            [(b["bake"], b.get("multiple_scattering_computed")) for b in report["cluster"]["bakes"]
+             if not b.get("found_in_cache")])
+
+
+def test_multiple_scattering_tables_are_computed_once_by_the_driver_and_fetched_by_the_workers(runs):
+    """The driver computes each table the serial run computed (sky and aerial perspective: the same
+    content hashes), once; the workers, whose user folder has a cache of its own, install them from
+    the object store (the files are there, verified) and compute none."""
+    serial, report, resumed = _serial_report(runs), runs["first_report"], runs["resumed_report"]
+    root = runs["root"]
+    serial_tables = _cached(root / "serial-cache", "sky-tables", ".npz")
+    assert len(serial_tables) >= 1
+    tables = report["cluster"]["multiple_scattering_tables"]
+    assert sorted(f"ms-{t['key']}.npz" for t in tables) == serial_tables        # each once, the serial ones
+    assert {use for t in tables for use in t["uses"]} == {"sky", "aerial perspective"}
+    assert not any(t["found_in_cache"] for t in tables) and all(t["bytes"] > 0 for t in tables)
+    computed = _tables_computed_by_tasks(report)
+    assert len(computed) == 4 + 4 and all(keys == [] for _task, keys in computed), computed
+    for user_folder in ("blender-workers", "blender-cluster"):
+        assert sorted(p.name for p in (root / user_folder).rglob("ms-*.npz")) == serial_tables, user_folder
+    # The resume finds them in the driver's cache, verified, and ships them: nothing computed anywhere.
+    assert [t["found_in_cache"] for t in resumed["cluster"]["multiple_scattering_tables"]] == [True] * len(tables)
+    assert [keys for _task, keys in _tables_computed_by_tasks(resumed)] == [[]]
+
+
 def test_resume_renders_only_the_failed_frame_then_nothing(runs):
     _ok(runs["resumed"])
     _ok(runs["again"])
@@ -477,6 +506,12 @@ def test_a_blend_file_reaching_the_night_one_task_at_a_time_with_workers_replace
     assert report["render"]["threads"] == 2
     assert [f["aerial_perspective"]["enabled"] for f in report["frames"]] == [False, False]
     assert sorted(b["bake"] for b in cluster["bakes"]) == ["clouds", f"sky-{lit['sky']['hash']}"]
+    # Its one multiple-scattering table (the sky's: aerial perspective is off) was computed by the
+    # driver into the --cache folder, which the workers read: none of them computed it.
+    tables = cluster["multiple_scattering_tables"]
+    assert [t["uses"] for t in tables] == [["sky"]]
+    assert _cached(root / "blend-cache", "sky-tables", ".npz") == [f"ms-{tables[0]['key']}.npz"]
+    assert all(keys == [] for _task, keys in _tables_computed_by_tasks(report))
     tasks = [b["worker"]["pid"] for b in cluster["bakes"]] + [a["worker"]["pid"] for f in report["frames"]
                                                               for a in f["attempts"]]
     assert len(tasks) == 4

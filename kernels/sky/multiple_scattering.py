@@ -39,6 +39,9 @@ DEFAULT_GATHER_TABLE = ((48, 8), 16)
 # Seconds per term (a ray × combo × step × corner × species × wavelength multiply-add of the
 # table march), measured with bench/sky_ms.py --speed on the 2-core machine.
 SECONDS_PER_TERM = {"c": 1e-9, "numpy": 2e-8}
+# The keys of the tables this process computed (found in no cache), in order: how a caller
+# tells that the tables it shipped were read, not computed again (the cluster's tasks).
+COMPUTED = []
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,8 +167,7 @@ def tables(optics, settings, lut, *, backend="auto", cache_dir=None, progress=No
     if settings.method == "off":
         return None
     transport, used = _transport(backend)
-    key = ms_cache.content_key(optics, settings.table_key(),
-                               extra=(list(lut.shape), float(lut.table.sum()), used, ms_grid.signature()))
+    key = _table_key(optics, settings, lut, used)
     cached = ms_cache.memory_get(key)
     if cached is not None:
         return cached
@@ -179,10 +181,25 @@ def tables(optics, settings, lut, *, backend="auto", cache_dir=None, progress=No
                                          settings.tolerance, settings.tail, report)
         else:
             result = ms_fast.compute(optics, lut, transport, settings.fast_size)
+        COMPUTED.append(key)
         if cache_dir:
             ms_cache.write(cache_dir, key, _to_arrays(result))
     ms_cache.memory_put(key, result)
     return result
+
+
+def table_key(optics, settings, lut, backend="auto"):
+    """The content hash under which :func:`tables` caches the tables of ``settings`` for ``optics``
+    and the sun's ``lut`` (None for "off"); on disk they are ``ms_cache.path_for(cache_dir, key)``."""
+    settings = settings_from(settings)
+    if settings.method == "off":
+        return None
+    return _table_key(optics, settings, lut, _transport(backend)[1])
+
+
+def _table_key(optics, settings, lut, used):
+    return ms_cache.content_key(optics, settings.table_key(),
+                                extra=(list(lut.shape), float(lut.table.sum()), used, ms_grid.signature()))
 
 
 def _to_arrays(result):

@@ -9,6 +9,8 @@ What it holds, one concept per module:
 * :mod:`.progress`: the one line per finished frame with the overall ETA;
 * :mod:`.sky_plan`: a sequence's skies planned by the driver with the serial run's own plan
   (``sky.time_lapse``), its bakes made by tasks, each frame's part of the plan for its task;
+* :mod:`.ms_tables`: the sky's multiple-scattering tables a job reads, computed once by the
+  driver and shipped like a bake;
 * :mod:`.remote`: the functions Ray ships *by value* to its worker processes; they load the
   add-on there (``bpy`` in the worker's main thread) and call :mod:`.frame_task`.  It imports
   nothing of the add-on, so a worker can unpickle it before the add-on is loaded;
@@ -21,6 +23,7 @@ What it holds, one concept per module:
 
 May import: the standard library, :mod:`ray` (only :mod:`.engine` and :mod:`.remote`, and
 only when a cluster is used), ``kernels``, and the add-on's ``pipeline``, ``sky`` and
-``paths`` (only :mod:`.frame_task`, :mod:`.sky_plan` and :mod:`.driver`).  Only ``cli`` imports this package,
+``paths`` (only :mod:`.frame_task`, :mod:`.sky_plan`, :mod:`.ms_tables`, which also reads
+``aerial.scene``'s wavelength count, and :mod:`.driver`).  Only ``cli`` imports this package,
 and only for ``--cluster``, so the add-on works without Ray installed.
 """

@@ -11,7 +11,9 @@
    share one sky bake.  The clouds (the same for every frame) are baked once.  Each such bake is
    a task that the frames needing it wait for (bake first), and its files reach the other
    workers through the object store (:mod:`.bake_cache`).  A bake needed by one frame only is
-   baked by that frame's task.
+   baked by that frame's task.  The multiple-scattering tables those bakes and the frames' aerial
+   perspective read are computed here, once each, before the bakes are submitted, and shipped
+   the same way (:mod:`.ms_tables`).
 4. Each frame is a task (:func:`.frame_task.render_frame`).  Its images come back as bytes
    with their SHA-256, are checked, and are written into ``--out`` atomically by this
    process; after every frame the report ``<name>.json`` is rewritten (``"complete":
@@ -40,7 +42,7 @@ from ... import kernels
 from ...kernels import common
 from .. import paths, pipeline
 from ..pipeline.outputs import _addon_version
-from . import bake_cache, engine, plan, sky_plan
+from . import bake_cache, engine, ms_tables, plan, sky_plan
 from .progress import Progress
 
 ADDON_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
@@ -106,6 +108,7 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, task
     parts_index = min(skipped) if skipped else None
     cluster_info = {"engine": "ray", "address": cluster, "frames_skipped": len(skipped)}
     bakes_info = []
+    tables_info = []      # the multiple-scattering tables the driver computed or found (ms_tables)
     # A sequence's summary (the serial report's "time_lapse"); the previous one if nothing renders.
     time_lapse = {"summary": previous.get("time_lapse") if skipped and previous else None}
     if skipped:
@@ -132,7 +135,7 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, task
             "frames": done,
             "timings_s": stage_totals,
             "outputs": outputs + [json_path],
-            "cluster": dict(cluster_info, bakes=bakes_info,
+            "cluster": dict(cluster_info, bakes=bakes_info, multiple_scattering_tables=tables_info,
                             frames_failed=sum(1 for r in done if r.get("status") == "failed"),
                             frames_rendered=sum(1 for r in done if r.get("status") == "done"
                                                 and not r.get("resumed"))),
@@ -152,7 +155,7 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, task
                     raise ClusterError(f"--width/--height: a frame needs about {memory_bytes} bytes, more than "
                                        f"the largest node's {int(largest)} bytes of task memory")
                 sequence = _render(connection, request, validated, fields, scene, bool(request.clouds and built["clouds"]),
-                                   frames, to_render, hashes, memory_bytes, records, parts, bakes_info, log,
+                                   frames, to_render, hashes, memory_bytes, records, parts, bakes_info, tables_info, log,
                                    lambda: report(False), json_path, parts_index, inputs)
                 if sequence is not None:
                     for index in sorted(records):
@@ -171,7 +174,7 @@ def run(request, *, cluster="local", workers=None, threads=1, resume=False, task
 
 
 def _render(connection, request, validated, fields, scene, has_clouds, all_frames, frames, hashes, memory_bytes,
-            records, parts, bakes_info, log, partial_report, json_path, parts_index, inputs):
+            records, parts, bakes_info, tables_info, log, partial_report, json_path, parts_index, inputs):
     """Submit the bakes and frames, collect them as they finish, write their files; returns the
     sequence's :class:`..sky.time_lapse.TimeLapseSky` (None for a single frame).  ``inputs``: the
     input files' hashes (``blend_sha256``), which every task checks its copy against."""
@@ -181,7 +184,8 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
         first = dict(frames[0].to_dict(), clouds_key=clouds_key, **inputs)
         bake_refs["clouds"] = connection.submit("bake_clouds", "bake clouds", fields, first, memory_bytes=memory_bytes)
         labels["clouds"] = "bake clouds"
-    baker = sky_plan.TaskBaker(connection, fields, memory_bytes)
+    tables = ms_tables.Tables(connection, scene, shared=bool(request.cache_dir), entries=tables_info)
+    baker = sky_plan.TaskBaker(connection, fields, memory_bytes, tables)
     sequence, skies = sky_plan.plan_skies(scene, request, all_frames, frames, baker, log)
     for digest, ref in baker.refs.items():
         bake_refs[f"sky-{digest}"], labels[f"sky-{digest}"] = ref, baker.labels.get(digest)
@@ -191,7 +195,7 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
         extra, sky_refs = skies[frame.index]
         frame_dict = dict(frame.to_dict(), save_blend=bool(request.save_blend and frame.index == 0),
                           clouds_key=clouds_key, **inputs, **extra)
-        needs = ([bake_refs["clouds"]] if "clouds" in bake_refs else []) + sky_refs
+        needs = ([bake_refs["clouds"]] if "clouds" in bake_refs else []) + sky_refs + tables.all_refs()
         ref = connection.submit("render_frame", frame.name, fields, frame_dict, connection.threads, *needs,
                                 memory_bytes=memory_bytes)
         frame_refs[ref] = frame
@@ -227,6 +231,7 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
                     "stages": sum(result["frame"]["timings_s"].values()),
                     "write_outputs": write_seconds,
                 }
+                record["multiple_scattering_computed"] = result["multiple_scattering_computed"]
                 records[frame.index] = record
                 if parts_index is None or frame.index < parts_index:
                     parts.update(result["parts"])
@@ -255,7 +260,8 @@ def _render(connection, request, validated, fields, scene, has_clouds, all_frame
             bakes_info.append({"bake": name, "kind": result["kind"], "found_in_cache": True, "files": files})
             continue
         bakes_info.append({"bake": name, "kind": result["kind"], "worker": result["worker"], "files": files,
-                           "timings_s": result["timings_s"], "attempts": len(attempts.get(labels[name], []))})
+                           "timings_s": result["timings_s"], "attempts": len(attempts.get(labels[name], [])),
+                           "multiple_scattering_computed": result.get("multiple_scattering_computed", [])})
     return sequence
 
 

@@ -40,7 +40,7 @@ from ..pipeline import PipelineError, RenderRequest, validate
 from ..pipeline.outputs import write_outputs
 from ..pipeline.run import (_Stages, bake_clouds as bake_clouds_stage, bake_sky as bake_sky_stage, build,
                             camera_parameters, render, scene_needs_report, setup_render)
-from . import bake_cache
+from . import bake_cache, ms_tables
 
 STAGING_PREFIX = "skyaddon-frame-"
 
@@ -115,26 +115,32 @@ def _locked(kind, key):
 
 
 def bake_clouds(request_fields, frame):
-    """Bake the request's clouds; ``{"kind", "files", "clouds", "timings_s"}``."""
+    """Bake the request's clouds; ``{"kind", "files", "clouds", "timings_s", "multiple_scattering_computed"}``."""
+    mark = ms_tables.computed_mark()
     with paths.cache_root(request_fields.get("cache_dir")), _Staging() as staging:
         stages, request, _plan, scene, _built = _prepared_scene(request_fields, frame, staging)
         with _locked("clouds", frame["clouds_key"]):
             clouds = stages.run("bake clouds", bake_clouds_stage, scene, request, _quiet)
         files = bake_cache.pack((path for c in clouds for path in c["files"]),   # VDB + its checksum
                                 data=not _shared(request_fields))
-    return {"kind": "clouds", "files": files, "clouds": clouds, "timings_s": dict(stages.timings)}
+    return {"kind": "clouds", "files": files, "clouds": clouds, "timings_s": dict(stages.timings),
+            "multiple_scattering_computed": ms_tables.computed_since(mark)}
 
 
-def bake_sky(request_fields, inputs):
+def bake_sky(request_fields, inputs, *tables):
     """Bake (or find, verified) the sky of ``inputs`` (:func:`..sky.inputs.sky_inputs`);
-    ``{"kind", "files", "sky", "timings_s"}``."""
+    ``{"kind", "files", "sky", "timings_s", "multiple_scattering_computed"}``.  ``tables``: the
+    driver's multiple-scattering tables (:mod:`.ms_tables`), installed first."""
     started = time.perf_counter()
+    mark = ms_tables.computed_mark()
     with paths.cache_root(request_fields.get("cache_dir")):
+        install_bakes(tables)
         with _locked("sky", f"sky-{inputs_hash(inputs)}"):
             record = common.jsonable(bake_sky_file(None, inputs=inputs))
         # The EXR, its checksum and the sun lamp values' JSON sidecar, all with the same key.
         files = bake_cache.pack(record["files"], data=not _shared(request_fields))
-    return {"kind": "sky", "files": files, "sky": record, "timings_s": {"bake sky": time.perf_counter() - started}}
+    return {"kind": "sky", "files": files, "sky": record, "timings_s": {"bake sky": time.perf_counter() - started},
+            "multiple_scattering_computed": ms_tables.computed_since(mark)}
 
 
 def _locate_key(record):
@@ -156,7 +162,8 @@ def install_bakes(bakes):
 def render_frame(request_fields, frame, threads, *bakes):
     """Render one frame; returns its report record, the report's scene parts and the files.
 
-    ``bakes``: results of :func:`bake_clouds` / :func:`bake_sky` this frame depends on.
+    ``bakes``: results of :func:`bake_clouds` / :func:`bake_sky` this frame depends on, and the
+    driver's multiple-scattering tables (:mod:`.ms_tables`).
     """
     with paths.cache_root(request_fields.get("cache_dir")):
         return _render_frame(request_fields, frame, threads, bakes)
@@ -165,6 +172,7 @@ def render_frame(request_fields, frame, threads, *bakes):
 def _render_frame(request_fields, frame, threads, bakes):
     t0 = time.perf_counter()
     installed = install_bakes(bakes)
+    mark = ms_tables.computed_mark()
     install_seconds = time.perf_counter() - t0
     with _Staging() as staging:
         stages, request, plan, scene, built = _prepared_scene(request_fields, frame, staging)
@@ -211,7 +219,7 @@ def _render_frame(request_fields, frame, threads, bakes):
     }
     return {"frame": record, "parts": parts, "files": files,
             "bakes_installed": [{k: v for k, v in e.items()} for e in installed],
-            "install_bakes_s": install_seconds}
+            "install_bakes_s": install_seconds, "multiple_scattering_computed": ms_tables.computed_since(mark)}
 
 
 def _sequence_sky(scene, frame, bakes):

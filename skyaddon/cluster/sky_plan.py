@@ -36,8 +36,9 @@ from . import bake_cache, engine
 class TaskBaker:
     """Sky bakes as cluster tasks, for :class:`..sky.time_lapse.TimeLapseSky` (``baker``)."""
 
-    def __init__(self, connection, fields, memory_bytes):
+    def __init__(self, connection, fields, memory_bytes, tables):
         self.connection = connection
+        self.tables = tables   # .ms_tables.Tables: the multiple-scattering tables each bake reads
         self.fields = fields
         self.memory_bytes = memory_bytes
         self.refs = {}       # inputs hash → ObjectRef of its bake (a task's result, or put from here)
@@ -50,6 +51,7 @@ class TaskBaker:
             digest = inputs_hash(inputs)
             if digest in self.refs:
                 continue
+            tables = self.tables.for_inputs(inputs)     # computed here first, once per content hash
             with bake_cache.locked(paths.cache_dir("sky"), f"sky-{digest}"):
                 found = bake_sky_file(None, inputs=inputs, find_only=True)
             if found is not None:
@@ -60,6 +62,7 @@ class TaskBaker:
                 continue
             self.labels[digest] = f"bake sky {digest}"
             self.refs[digest] = self.connection.submit("bake_sky", self.labels[digest], self.fields, inputs,
+                                                       *tables,
                                                        memory_bytes=self.memory_bytes)
 
     def bake(self, inputs):
@@ -95,7 +98,9 @@ def plan_skies(scene, request, frames, to_render, baker, log):
     using a shipped bake reports whether this run baked it).
     """
     if len(frames) == 1:
-        return None, {frames[0].index: ({"sky_key": f"sky-{inputs_hash(sky_inputs(scene))}"}, [])}
+        inputs = sky_inputs(scene)
+        baker.tables.for_inputs(inputs)      # its own bake and aerial perspective read them
+        return None, {frames[0].index: ({"sky_key": f"sky-{inputs_hash(inputs)}"}, [])}
     sequence = TimeLapseSky.for_frames(scene, request.sun_frames, progress=_progress_printer(log, "sky"),
                                        baker=baker)
     plans = sequence.plan()     # tolerance > 0: bakes the key frames (tasks), checks the model against them
@@ -103,6 +108,8 @@ def plan_skies(scene, request, frames, to_render, baker, log):
     if sequence.exact:
         inputs = {f.index: sequence.exact_inputs(f.index) for f in to_render if plans[f.index].kind != "night"}
         keys = {index: inputs_hash(value) for index, value in inputs.items()}
+        for value in inputs.values():
+            baker.tables.for_inputs(value)       # a frame baking its own sky reads them too
         users = {}
         for index in sorted(keys):
             users.setdefault(keys[index], []).append(index)
