@@ -15,8 +15,11 @@ frame tasks get):
   0), its wavelengths (the kernel's 32 by default), the sun's column LUT at the kernel's default
   size, its multiple-scattering setting;
 * the aerial perspective's (when the request's mode is not Off on a physical sky):
-  :func:`..aerial.scene.scene_atmosphere`'s model (the scene's atmosphere with the bake's
-  neglected species) and setting, on :data:`..aerial.scene.WAVELENGTH_COUNT` wavelengths.
+  :func:`..aerial.scene.scene_atmosphere`'s model and setting, on
+  :data:`..aerial.scene.WAVELENGTH_COUNT` wavelengths.  Its atmosphere leaves out the species
+  of the scene's last baked sky record: a frame that bakes its own sky (a single frame, tolerance
+  0) has that bake's record; a replayed frame of a sequence's plan bakes none and keeps the
+  built scene's record (``aerial_from_bake`` False: the species of the driver's built scene).
 
 Each table is computed once per content hash (:func:`kernels.sky.multiple_scattering.table_key`),
 under that key's lock in the driver's cache (:func:`.bake_cache.locked`), or found there verified
@@ -40,7 +43,7 @@ from ...kernels.sky import multiple_scattering as ms
 from ...kernels.sky import ms_cache, optical_depth
 from ...kernels.sky.optics import build_optics
 from .. import paths
-from ..sky import inputs_hash, sky_inputs
+from ..sky import baked_sky_record, inputs_hash, sky_inputs
 from ..sky.inputs import build_model, kernel_call, multiple_scattering_setting
 from . import bake_cache
 
@@ -65,13 +68,16 @@ class Tables:
         self.shared = shared          # --cache: the workers read the driver's folder
         scene_inputs = sky_inputs(scene)
         self.aerial = None
+        self.aerial_from_bake = True  # False for a replayed sequence (set by the sky plan)
+        record = baked_sky_record(scene)
+        self.scene_neglected = list((record or {}).get("neglected_species") or [])
         if _aerial_may_run(scene):
             from ..aerial.scene import WAVELENGTH_COUNT
             self.aerial = (build_model(scene_inputs), multiple_scattering_setting(scene_inputs),
                            spectra.default_wavelengths_nm(WAVELENGTH_COUNT))
         self.refs = {}                # table key → ObjectRef of its packed file
         self.entries = [] if entries is None else entries   # the report's cluster.multiple_scattering_tables
-        self._by_inputs = {}          # sky inputs hash → [table keys]
+        self._by_inputs = {}          # (sky inputs hash, aerial_from_bake) → [table keys]
 
     def _ensure(self, model, wavelengths_nm, setting, use):
         """Compute or find the table, put it once; its key (None when the setting is "off")."""
@@ -101,7 +107,7 @@ class Tables:
 
     def for_inputs(self, inputs):
         """The refs of the tables a bake or a frame of the sky ``inputs`` reads (computed here first)."""
-        digest = inputs_hash(inputs)
+        digest = (inputs_hash(inputs), self.aerial_from_bake)
         if digest not in self._by_inputs:
             keys = []
             if inputs.get("model") == "PHYSICAL":
@@ -112,8 +118,9 @@ class Tables:
                 keys.append(self._ensure(call.model, wavelengths, call.kwargs.get("multiple_scattering"), "sky"))
                 if self.aerial is not None:
                     model, setting, aerial_wavelengths = self.aerial
-                    if call.neglected:
-                        model = model.with_density_multipliers({name: 0.0 for name in call.neglected})
+                    neglected = call.neglected if self.aerial_from_bake else self.scene_neglected
+                    if neglected:
+                        model = model.with_density_multipliers({name: 0.0 for name in neglected})
                     keys.append(self._ensure(model, aerial_wavelengths, setting, "aerial perspective"))
             self._by_inputs[digest] = [key for key in keys if key is not None]
         return [self.refs[key] for key in self._by_inputs[digest]]

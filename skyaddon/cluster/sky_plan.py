@@ -103,6 +103,8 @@ def plan_skies(scene, request, frames, to_render, baker, log):
         return None, {frames[0].index: ({"sky_key": f"sky-{inputs_hash(inputs)}"}, [])}
     sequence = TimeLapseSky.for_frames(scene, request.sun_frames, progress=_progress_printer(log, "sky"),
                                        baker=baker)
+    # A replayed frame bakes no sky: its aerial perspective keeps the built scene's species.
+    baker.tables.aerial_from_bake = sequence.exact
     plans = sequence.plan()     # tolerance > 0: bakes the key frames (tasks), checks the model against them
     keys = {}
     if sequence.exact:
