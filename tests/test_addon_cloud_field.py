@@ -248,9 +248,13 @@ def test_a_far_field_is_hazed_by_aerial_perspective_through_shared_slices(tmp_pa
     weights = importlib.import_module(root.__name__ + ".kernels.colour_space").luminance_weights()
     cloud = np.abs((off - clear) @ weights) > 0.1 * (clear @ weights)
     assert cloud.sum() > 20
-    # Seen through 14-26 km of air, the clouds lose contrast (measured: half of it).
+    # Seen through 14-26 km of air, the clouds lose contrast against the sky behind them
+    # (measured with multiple scattering: 0.43 of it).  The contrast is the mean |cloud - sky|
+    # per pixel: the spread of the cloud pixels alone also holds the in-scattered light's own
+    # change from 14 to 26 km, which the haze adds.
     luminance = lambda image: image @ weights
-    assert luminance(on[cloud]).std() < 0.7 * luminance(off[cloud]).std()
+    contrast = lambda image: np.abs(luminance(image[cloud]) - luminance(clear[cloud])).mean()
+    assert contrast(on) < 0.7 * contrast(off)
     aerial.apply_aerial_perspective(scene, "OFF")
     assert all("skyaddon_aerial_slice" not in o for o in volumes)
     plain = {o.active_material.name for o in volumes}
