@@ -34,6 +34,10 @@ def test_the_three_levels_exist_and_order_by_cost(quality):
         assert higher.samples > lower.samples
         assert higher.volume_bounces >= lower.volume_bounces
         assert higher.sky_texture_width >= lower.sky_texture_width
+        # Cloud fields' automatic voxels: never coarser at a higher level.
+        assert higher.field_pixels_per_voxel <= lower.field_pixels_per_voxel
+    # Only the preview coarsens them; final and reference keep one pixel per voxel.
+    assert final.field_pixels_per_voxel == reference.field_pixels_per_voxel == 1.0
     # The reference is unbiased by construction: no clamping, no denoiser.
     assert reference.clamp_direct_display == reference.clamp_indirect_display == 0.0
     assert not reference.denoise
@@ -47,6 +51,7 @@ def test_the_three_levels_exist_and_order_by_cost(quality):
     ("light_paths", "clamp_indirect_display", float("nan"), "light_paths.clamp_indirect_display"),
     ("view", "view_transform", "Flimic", "view.view_transform"),
     ("sky", "texture_width", 8, "sky.texture_width"),
+    ("clouds", "field_pixels_per_voxel", 0.0, "clouds.field_pixels_per_voxel"),
 ])
 def test_bad_values_name_the_field(quality, section, key, bad, message):
     data = copy.deepcopy(_raw(quality, "preview"))

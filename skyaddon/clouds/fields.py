@@ -31,7 +31,7 @@ from ...kernels import clouds as cloud_kernel
 from ...kernels import artefacts, common
 from ...kernels.clouds import CloudMedium, cloud_types, field_bake, population
 from ...kernels.clouds.visibility import PinholeCamera
-from .. import convert, paths, properties, ranges
+from .. import convert, paths, properties, quality, ranges
 from ..aerial.state import cloud_haze
 from .grids import check_grids_load
 from .materials import FIELD_VOLUME_ROLE, _build_material, _sky_lighting, shared_field_material
@@ -209,11 +209,18 @@ def _field_hash(spec, editable, plan):
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode("utf-8")).hexdigest()[:16]
 
 
+def _field_pixels_per_voxel(scene):
+    """Pixels per automatic voxel edge for the scene's quality level (``[clouds]
+    field_pixels_per_voxel`` of its preset: coarser at preview, docs/BENCHMARKS.md)."""
+    return quality.load_quality(scene.skyaddon.quality).field_pixels_per_voxel
+
+
 def _plan(obj, scene, field):
     settings = obj.skyaddon_field
     camera = scene_camera(scene)
     voxel = None if (settings.voxel_size_auto and camera is not None) else settings.voxel_size_m
-    return field_bake.plan_field_bake(field, voxel_size_m=voxel, camera=camera,
+    ppv = _field_pixels_per_voxel(scene) if voxel is None else 1.0
+    return field_bake.plan_field_bake(field, voxel_size_m=voxel, camera=camera, pixels_per_voxel=ppv,
                                       memory_budget_bytes=common.memory_limit_bytes())
 
 
