@@ -32,10 +32,8 @@ def register():
             _register_class(cls)
         cli.register_cli()
         _done.append(cli.unregister_cli)
-        sky.register_handler()
-        _done.append(sky.unregister_handler)
-        aerial_scene.register_handler()
-        _done.append(aerial_scene.unregister_handler)
+        _done.append(sky.register_handler())
+        _done.append(aerial_scene.register_handler())
     except Exception:
         unregister()
         raise

@@ -163,6 +163,16 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
             measured_clusters.update(map(one, todo))
 
     queue = []
+
+    def refill(largest_first):
+        """Draw the area each type still lacks (clouds dropped or not yet drawn) into the queue."""
+        for field_name in layer_names:
+            if area_left[field_name] > 0.005 * spec.area_m2:
+                more, total = draw(field_name, area_left[field_name])
+                area_left[field_name] -= total
+                queue.extend(sorted(more, key=lambda item: -item[0]) if largest_first else more)
+        measure(queue)
+
     for name in layer_names:
         drawn, total = draw(name, area_left[name])
         queue.extend(drawn)
@@ -182,12 +192,7 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
             footprints.append(measured)
             index += 1
             if not queue:
-                for field_name in layer_names:
-                    if area_left[field_name] > 0.005 * spec.area_m2:
-                        more, total = draw(field_name, area_left[field_name])
-                        area_left[field_name] -= total
-                        queue.extend(more)
-                measure(queue)
+                refill(largest_first=False)
             continue
         if radius > half_min:
             raise ValueError(f"size_max_m: a {size:g} m {species_of(name, size)} cluster is {2 * radius:g} m "
@@ -212,12 +217,7 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
             placed.append((position, size, name, parts, unit, scale, index, cluster_seed))
             index += 1
         if not queue:
-            for field_name in layer_names:
-                if area_left[field_name] > 0.005 * spec.area_m2:
-                    more, total = draw(field_name, area_left[field_name])
-                    area_left[field_name] -= total
-                    queue.extend(sorted(more, key=lambda item: -item[0]))
-            measure(queue)
+            refill(largest_first=True)
     if overlapping and placed:
         # Stratified positions (one per cell of a jittered grid over the grown window, in a
         # random order): independent of each other like a Boolean model, with less

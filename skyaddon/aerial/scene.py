@@ -38,7 +38,7 @@ import numpy as np
 from ...kernels import colour_space, spectra
 from ...kernels.sky import aerial as aerial_kernel
 from ...kernels.sky import aerial_table
-from .. import properties, ranges, render_setup
+from .. import frame_handlers, properties, ranges, render_setup
 from ..sky import baked_sky_record, sky_inputs
 from ..sky.bake import multiple_scattering_cache_dir
 from ..sky.inputs import build_model, multiple_scattering_setting
@@ -332,26 +332,18 @@ def apply_aerial_perspective(scene, mode=None):
     return decision
 
 
-@bpy.app.handlers.persistent
-def on_frame_change(scene, _depsgraph=None):
+def _air_follows_the_frame(scene):
     """With *Sky Follows the Frame*, the air follows the frame's sun too (after the sky's own
-    handler, which is registered first).  Handlers cannot report to the status bar: a failure
-    is printed once per frame."""
+    handler, which is registered first), once the scene's air has been set up."""
     settings = getattr(scene, "skyaddon", None)
-    if settings is None or not getattr(settings, "animate_sky", False) or not scene.get(state.STATE_KEY):
-        return
-    try:
-        apply_aerial_perspective(scene)
-    except (ValueError, OSError, MemoryError, RuntimeError, KeyError) as exc:
-        print(f"skyaddon: aerial perspective for frame {scene.frame_current}: {' '.join(str(exc).split())}")
+    return (settings is not None and getattr(settings, "animate_sky", False)
+            and bool(scene.get(state.STATE_KEY)))
+
+
+on_frame_change = frame_handlers.frame_handler("aerial perspective", _air_follows_the_frame)(
+    apply_aerial_perspective)
 
 
 def register_handler():
-    if on_frame_change not in bpy.app.handlers.frame_change_pre:
-        bpy.app.handlers.frame_change_pre.append(on_frame_change)
-
-
-def unregister_handler():
-    while on_frame_change in bpy.app.handlers.frame_change_pre:
-        bpy.app.handlers.frame_change_pre.remove(on_frame_change)
-    _TABLES.clear()
+    """Register :func:`on_frame_change`; return the action that removes it and forgets the tables."""
+    return frame_handlers.register(on_frame_change, _TABLES.clear)

@@ -20,7 +20,7 @@ import json
 
 import bpy
 
-from .. import sun_place
+from .. import frame_handlers, sun_place
 from .bake import bake_and_apply_sky
 from .inputs import inputs_hash, sky_inputs
 from .time_lapse import TimeLapseSky
@@ -71,23 +71,14 @@ def frame_sky(scene):
     return dict(result, kind="bake", rebaked=not result["reused_cache"])
 
 
-@bpy.app.handlers.persistent
-def on_frame_change(scene, _depsgraph=None):
+def _follows_the_frame(scene):
     settings = getattr(scene, "skyaddon", None)
-    if settings is None or not settings.animate_sky:
-        return
-    try:
-        frame_sky(scene)
-    except (ValueError, OSError, MemoryError, RuntimeError, KeyError) as exc:
-        print(f"skyaddon: sky for frame {scene.frame_current}: {' '.join(str(exc).split())}")
+    return settings is not None and settings.animate_sky
+
+
+on_frame_change = frame_handlers.frame_handler("sky", _follows_the_frame)(frame_sky)
 
 
 def register_handler():
-    if on_frame_change not in bpy.app.handlers.frame_change_pre:
-        bpy.app.handlers.frame_change_pre.append(on_frame_change)
-
-
-def unregister_handler():
-    while on_frame_change in bpy.app.handlers.frame_change_pre:
-        bpy.app.handlers.frame_change_pre.remove(on_frame_change)
-    _SEQUENCES.clear()
+    """Register :func:`on_frame_change`; return the action that removes it and forgets the time-lapses."""
+    return frame_handlers.register(on_frame_change, _SEQUENCES.clear)
