@@ -100,9 +100,17 @@ def _title(pid):
         return ""
 
 
+def _staging(pid):
+    """Whether worker ``pid`` holds a frame's private staging folder now."""
+    prefix = f"skyaddon-frame-{pid}-"
+    return any(name.startswith(prefix) for name in os.listdir(tempfile.gettempdir()))
+
+
 def _run_killing(args, env, kills, workers_of, timeout=480, meanwhile=lambda: None):
     """Run ``args``; SIGKILL each worker process (a descendant of ``workers_of``) that runs a frame
-    of ``kills``, 0.2 s into it.  ``meanwhile()`` is called every 50 ms until the kills are done."""
+    of ``kills``, 0.2 s after the frame's private staging folder appeared (so the task is past
+    recording its start and in the middle of its work, however loaded the machine).
+    ``meanwhile()`` is called every 50 ms until the kills are done."""
     process = _start(args, env)
     remaining = dict(kills)
     seen, killed = {}, []
@@ -116,6 +124,8 @@ def _run_killing(args, env, kills, workers_of, timeout=480, meanwhile=lambda: No
                 continue
             frame = title[len(TASK_TITLE):].strip()
             if remaining.get(frame) and (pid, frame) not in {(p, f) for p, f in killed}:
+                if not _staging(pid):
+                    continue
                 first = seen.setdefault((pid, frame), now)
                 if now - first >= 0.2:
                     os.kill(pid, signal.SIGKILL)

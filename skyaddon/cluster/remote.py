@@ -16,6 +16,7 @@ the report can show every attempt of a frame, including one whose worker was kil
 
 LOADER_MODULE = "skyaddon_cluster_loader"
 ROOT_ENVIRONMENT_VARIABLE = "SKYADDON_WORKER_ROOT"
+LEDGER_TIMEOUT_S = 30.0     # the longest a task waits for the ledger to record its start
 
 
 def worker_identity():
@@ -59,7 +60,13 @@ def run_in_worker(addon_root, entry, ledger, label, *args):
     started = time.perf_counter()
     identity = worker_identity()
     if ledger is not None:
-        ledger.started.remote(label, identity, time.time())
+        # Wait until the ledger holds the start: an actor call is sent asynchronously, so a
+        # worker killed right after starting the task would otherwise leave no trace of it.
+        import ray
+        try:
+            ray.get(ledger.started.remote(label, identity, time.time()), timeout=LEDGER_TIMEOUT_S)
+        except ray.exceptions.GetTimeoutError:
+            pass             # the record is late, not lost; never hold the frame up for it
     loader = sys.modules.get(LOADER_MODULE)
     if loader is None:
         folder = os.environ.get(ROOT_ENVIRONMENT_VARIABLE) or addon_root
