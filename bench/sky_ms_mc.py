@@ -62,17 +62,9 @@ def cpu_seconds():
 
 def reference(model, views, sun, altitude, seed, batch, target, max_paths):
     """(radiance, σ, paths) of the Monte Carlo reference in independent batches (see the module docstring)."""
-    means, errors = [], []
-    while True:
-        result = monte_carlo.radiance(model, WAVELENGTHS, views, sun, altitude, paths=batch,
-                                      seed=seed * 100000 + len(means))
-        means.append(result.radiance)
-        errors.append(result.standard_error)
-        mean = np.mean(means, axis=0)
-        sigma = np.sqrt(np.sum(np.square(errors), axis=0)) / len(means)
-        paths = batch * len(means)
-        if np.median(sigma / mean) <= target or paths + batch > max_paths:
-            return mean, sigma, paths
+    result = monte_carlo.radiance_in_batches(model, WAVELENGTHS, views, sun, altitude, batch=batch, max_paths=max_paths,
+                                             target_noise=target, seed=seed)
+    return result.radiance, result.standard_error, result.paths
 
 
 def model_values(model, views, sun, altitude, names):

@@ -268,7 +268,8 @@ def reference_by_band(preset, sun, blender_rgb, directions, paths):
     wavelengths = np.linspace(380.0, 780.0, 16)
     weights = colour_space.cmf_weights(wavelengths)[1]
     ours = sky.spectral_radiance(preset, wavelengths, views, sun, ALTITUDE_M, multiple_scattering="accurate") @ weights
-    result = monte_carlo.radiance(preset, wavelengths, views, sun, ALTITUDE_M, paths=paths, seed=1)
+    result = monte_carlo.radiance_in_batches(preset, wavelengths, views, sun, ALTITUDE_M, batch=min(paths, 3000),
+                                             max_paths=paths, seed=1)
     reference = result.radiance @ weights
     error = np.sqrt((result.standard_error ** 2) @ (weights ** 2)) / reference
     blender = rec709_xyz(blender_rgb).reshape(-1, 3)[picked, 1]

@@ -243,3 +243,24 @@ def radiance(atmosphere, wavelengths_nm, view_dirs, sun_dir, altitude_m=0.0, *, 
     mean = per_path.mean(axis=2)
     error = per_path.std(axis=2, ddof=1) / np.sqrt(paths)
     return Result(mean, error, tally.reshape(n_dirs, n_wl, paths, max_order).mean(axis=2), paths)
+
+
+def radiance_in_batches(atmosphere, wavelengths_nm, view_dirs, sun_dir, altitude_m=0.0, *, batch, max_paths,
+                        target_noise=0.0, seed=0, **options):
+    """:func:`radiance` in independent batches of ``batch`` paths (seeds ``seed``·100000 + b), so that
+    memory stays that of one batch: the mean of the batches' means, σ = √(Σ σ_b²)/B (the standard
+    error of a mean of B independent means).  Batches are added until the median relative σ/L of
+    all directions and wavelengths is at most ``target_noise`` (0: run all of them) or the next
+    batch would pass ``max_paths``; ``Result.paths`` is the number used."""
+    means, errors, orders = [], [], []
+    while True:
+        result = radiance(atmosphere, wavelengths_nm, view_dirs, sun_dir, altitude_m, paths=batch,
+                          seed=seed * 100000 + len(means), **options)
+        means.append(result.radiance)
+        errors.append(result.standard_error)
+        orders.append(result.by_order)
+        mean = np.mean(means, axis=0)
+        error = np.sqrt(np.sum(np.square(errors), axis=0)) / len(means)
+        paths = batch * len(means)
+        if np.median(error / np.maximum(mean, 1e-300)) <= target_noise or paths + batch > max_paths:
+            return Result(mean, error, np.mean(orders, axis=0), paths)
