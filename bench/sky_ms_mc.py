@@ -21,8 +21,11 @@ reference's radiance and σ included).
 solution again, and recomputes only the default, fast and off rows (after a change of the
 default tables).
 
-    nice -n 5 .venv/bin/python bench/sky_ms_mc.py --target-noise 0.01   # ~30-40 min on 2 shared cores
+    nice -n 5 .venv/bin/python bench/sky_ms_mc.py --batch 20000 --target-noise 0.01 --max-paths 600000
     nice -n 5 .venv/bin/python bench/sky_ms_mc.py --reuse-reference      # the default rows only, minutes
+
+The first: 253 CPU s of reference for the 9 cases and ~100 CPU s for each albedo's converged
+tables (cached on disk in bench/out/ms_tables), ~25 minutes wall on 2 cores shared at load 4–9.
 """
 import argparse
 import json
@@ -45,6 +48,10 @@ sys.path.insert(0, BENCH)
 from sky_ms import CONVERGED  # noqa: E402
 
 OUT_PATH = os.path.join(BENCH, "out", "sky_ms_mc.json")
+# The tables on disk by content hash (kernels.sky.ms_cache): the memory cache holds 4 entries, fewer
+# than the 2 albedos × 4 settings, so without it the converged tables (~100 CPU s each) were recomputed
+# for every case.
+TABLE_CACHE = os.path.join(BENCH, "out", "ms_tables")
 WAVELENGTHS = np.array([450.0, 550.0, 650.0])
 VIEWS = [(90, 0), (1, 0), (1, 90), (1, 180), (5, 0), (5, 180), (30, 0), (30, 180)]   # (elevation, azimuth) °
 CASES = [  # (albedo, sun elevation °, observer altitude m)
@@ -70,7 +77,8 @@ def reference(model, views, sun, altitude, seed, batch, target, max_paths):
 def model_values(model, views, sun, altitude, names):
     settings = {"default": "accurate", "converged": CONVERGED, "fast": "fast", "off": "off"}
     return {name: sky.spectral_radiance(model, WAVELENGTHS, views, sun, altitude,
-                                        multiple_scattering=settings[name], time_limit_s=float("inf"))
+                                        multiple_scattering=settings[name], time_limit_s=float("inf"),
+                                        cache_dir=TABLE_CACHE)
             for name in names}
 
 
