@@ -17,9 +17,23 @@ from kernels.sky.optics import build_optics
 from tests.reference import monte_carlo
 
 ACCURATE = ms.Settings("accurate")
+# The accurate tables cost ~5 CPU s each whatever the number of wavelengths (the geometry of the
+# marches dominates), so tests of the same atmosphere share one wavelength set and one table:
+# the twilight test's and the Monte Carlo comparison's on earth-clear, the fast method's and the
+# Monte Carlo comparison's on bruneton-2017-demo (ms_tables_dir keeps them whatever the order).
+TWELVE = np.linspace(360.0, 830.0, 12)        # earth-clear (its albedo 0.3)
+EIGHT = np.linspace(360.0, 830.0, 8)          # bruneton-2017-demo (its albedo 0.1)
 # Smaller tables for the properties that hold at any resolution (monotone in albedo, orders
 # decreasing): a quarter of the default's cost.
 COARSE = ms.Settings("accurate", table_size=ms_grid.TableSize(10, 16, 13, 9, 6, 10))
+
+
+@pytest.fixture(scope="module")
+def ms_tables_dir(tmp_path_factory):
+    """An on-disk cache of the multiple-scattering tables for this module only (the memory cache
+    holds 4 entries, fewer than the module makes): computed here in this run, never reused from
+    an earlier one, so every test still runs the kernel it checks."""
+    return str(tmp_path_factory.mktemp("ms_tables"))
 
 
 def _directions(pairs):
@@ -154,14 +168,15 @@ def test_ground_albedo_raises_the_sky_monotonically():
     assert mc[1] / mc[0] > 1.5 and abs(radiances[-1, 0, 2] / radiances[0, 0, 2] / (mc[1] / mc[0]) - 1) < 0.1
 
 
-def test_twilight_sky_is_finite_non_negative_and_darkens():
-    wavelengths = np.linspace(360.0, 830.0, 12)
+def test_twilight_sky_is_finite_non_negative_and_darkens(ms_tables_dir):
+    wavelengths = TWELVE
     views = _directions([(90, 0), (45, 0), (10, 0), (2, 0), (10, 180), (2, 180), (30, 90), (-3, 0)])
     model = atmosphere.load_preset("earth-clear")
     luminance, single = [], []
     for elevation in (-2.0, -6.0, -10.0):
         sun = sky.sun_direction(elevation, 0.0)
-        radiance = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering=ACCURATE)
+        radiance = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering=ACCURATE,
+                                         cache_dir=ms_tables_dir)
         assert np.all(np.isfinite(radiance)) and np.all(radiance >= 0)
         luminance.append(_luminance(radiance, wavelengths))
         single.append(_luminance(sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering="off"),
@@ -172,14 +187,18 @@ def test_twilight_sky_is_finite_non_negative_and_darkens():
     assert np.all(luminance[2, 4:6] > 3.0 * single[2][4:6])
 
 
-@pytest.mark.parametrize("preset, albedo, sun_elevation, altitude", [
-    ("earth-clear", 0.3, 30.0, 1000.0), ("bruneton-2017-demo", 0.1, 60.0, 0.0)])
-def test_accurate_default_matches_monte_carlo(preset, albedo, sun_elevation, altitude):
+@pytest.mark.parametrize("preset, albedo, sun_elevation, altitude, table_set, picked", [
+    ("earth-clear", 0.3, 30.0, 1000.0, TWELVE, [2, 6]), ("bruneton-2017-demo", 0.1, 60.0, 0.0, EIGHT, [1, 4])])
+def test_accurate_default_matches_monte_carlo(preset, albedo, sun_elevation, altitude, table_set, picked,
+                                              ms_tables_dir):
+    """At 445/616 nm and 427/629 nm: the kernel runs on the whole wavelength set of the twilight
+    or the fast test, whose tables this shares, the reference at two of its wavelengths."""
     model = atmosphere.load_preset(preset).with_ground_albedo(albedo)
-    wavelengths = np.array([450.0, 600.0])
+    wavelengths = table_set[picked]
     views = _directions([(80, 40), (15, 170), (3, 60)])
     sun = sky.sun_direction(sun_elevation, 0.0)
-    kernel = sky.spectral_radiance(model, wavelengths, views, sun, altitude, multiple_scattering=ACCURATE)
+    kernel = sky.spectral_radiance(model, table_set, views, sun, altitude, multiple_scattering=ACCURATE,
+                                   cache_dir=ms_tables_dir)[:, picked]
     single = sky.spectral_radiance(model, wavelengths, views, sun, altitude, multiple_scattering="off")
     result = monte_carlo.radiance(model, wavelengths, views, sun, altitude, paths=15000, seed=21)
     assert np.all(_within_noise(kernel, result, 0.02))
@@ -207,9 +226,9 @@ def test_sun_on_the_horizon_matches_monte_carlo():
     assert abs(ratios.mean() - 1.0) < 3.0 * np.sqrt((noise ** 2).sum()) / ratios.size + 0.01
 
 
-def test_fast_method_is_within_its_measured_error():
+def test_fast_method_is_within_its_measured_error(ms_tables_dir):
     """Hillaire 2020's isotropic LUT against the accurate tables (docs/NUMERICS.md has the sweep)."""
-    wavelengths = np.linspace(360.0, 830.0, 8)
+    wavelengths = EIGHT
     rng = np.random.default_rng(2)
     cos_zenith = rng.uniform(0.02, 1.0, 60)
     phi = rng.uniform(-np.pi, np.pi, 60)
@@ -217,7 +236,8 @@ def test_fast_method_is_within_its_measured_error():
                       cos_zenith], axis=-1)
     model = atmosphere.load_preset("bruneton-2017-demo")
     sun = sky.sun_direction(45.0, 0.0)
-    accurate = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering=ACCURATE)
+    accurate = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering=ACCURATE,
+                                     cache_dir=ms_tables_dir)
     fast = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering="fast")
     off = sky.spectral_radiance(model, wavelengths, views, sun, multiple_scattering="off")
     error = np.abs(fast / accurate - 1.0)
