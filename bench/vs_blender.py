@@ -5,10 +5,11 @@ Usage (from the repository root)::
     .venv/bin/python bench/vs_blender.py                 # every section, print the tables
     .venv/bin/python bench/vs_blender.py --doc           # also rewrite docs/VS_BLENDER.md and its images
     .venv/bin/python bench/vs_blender.py --single-scattering --quick
-    .venv/bin/python bench/vs_blender.py --multiple-scattering --paths 3000 --doc
+    .venv/bin/python bench/vs_blender.py --multiple-scattering --paths 12000 --doc
 
 On 2 shared cores (load ~15): Preetham 5 s, Single Scattering ~6 minutes (the independent
-converged integration of every pixel dominates), Multiple Scattering ~4 minutes.
+converged integration of every pixel dominates), Multiple Scattering ~4 minutes with 3000
+Monte Carlo paths, ~10 minutes (276 CPU s, load ~9) with 12 000.
 
 Both skies reach the comparison through Cycles: Blender's Sky Texture and our equirect
 bake (in an Environment Texture) are rendered through the same upper-hemisphere
@@ -432,16 +433,20 @@ in our format (with our ASTM sun and 233 K ozone cross-sections, since Blender d
 four point samples). Nothing is fitted to Blender. The Monte Carlo reference
 (tests/reference/monte_carlo.py, independent, spectral) on the same atmosphere arbitrates:
 
-- **Blender's sky is darker than ours, most in the low sky**: 10–19 % at 0–2° elevation,
-  8–11 % at 2–5°, 2–10 % from 5° to 40°, 0–6 % above 60°.
-- **The reference supports ours** for suns from 5° up: ours / MC is 0.98–1.03 in every band
-  (the reference's standard error 0.5–3 %), while Blender / MC is 0.88–0.94 from 0° to 10°
-  elevation and 0.92–1.02 above. For this atmosphere Blender's low sky is 6–12 % too dark.
-- **With the sun on the horizon ours is too bright**: ours / MC 1.11 at 0–2° (± 2.7 %), 1.05 at
-  2–5° and 1.03–1.06 from 20° to 50°, where Blender is within 2–4 % of the reference above
-  2° (and 16 % too dark at 0–2°). This is a defect of our accurate setting at a 0° sun.
-- Colour: the two differ by up to 0.045 in x and 0.064 in y at the horizon with the sun at
-  0°, 0.01–0.02 in the low sky otherwise and ≤ 0.015 near the zenith.
+- **Blender's sky is darker than ours, most in the low sky**: 10–11 % at 0–2° elevation,
+  6–9 % at 2–5°, 2–9 % from 5° to 40°, 0–6 % above 60° (least above 60° for suns from 15°
+  up); the 5° sun is 5–10 % darker in every band.
+- **The reference supports ours wherever the two differ**: ours / MC is 0.974–1.012 in every
+  band for every sun (the reference's standard error 0.2–1.9 %, 12 000 paths per direction),
+  while Blender / MC is 0.86–0.90 at 0–2°, 0.92–0.97 at 2–5° and 0.92–1.01 above. For this
+  atmosphere Blender's low sky is 10–14 % too dark, and for a 5° sun its sky above 2° is 5–8 %
+  too dark.
+- **With the sun on the horizon** ours / MC is now 0.974–1.008 in every band (0.988 ± 1.3 % at
+  0–2°), where before the low-sun fix of the tables' sun coordinate (docs/NUMERICS.md) it was
+  1.11 at 0–2° and 1.03–1.06 from 20° to 50°. Blender / MC is 0.86 at 0–2° and 0.96–0.99 above
+  2°: within 1–4 % of the reference above 2° (ours within 0–3 %), ours the closer in every band.
+- Colour: the two differ by up to 0.053 in x and 0.060 in y at the horizon with the sun at
+  0°, 0.01–0.024 in the low sky otherwise and ≤ 0.011 in the 80–90° band.
 - What the reference cannot separate: Blender's value comes from its 4-wavelength spectral
   fit, its point-sampled sun (19 % below the ASTM table at 430 nm, a Fraunhofer line), its
   own ozone cross-sections and its fitted multiple-scattering term; the reference says which
