@@ -58,6 +58,17 @@ class AccurateTables:
     ground_norms: np.ndarray       # (orders, W): L1 norm of E⁽ⁿ⁾ (orders 1, 2, ...)
     orders: int                    # highest scattering order included
 
+    def __post_init__(self):
+        # Checked once here, kept read-only: the gathers' C transport then skips checking
+        # these tens of MB on every call (kernels/_native/src/sky_ms.c, tables_finite).
+        for name in ("scattering_ms", "log_scale", "ground_irradiance"):
+            value = np.asarray(getattr(self, name), dtype=np.float64)
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"multiple_scattering.{name}: must be finite")
+            value = value if value.flags.owndata or value.base is None else value.copy()
+            value.flags.writeable = False
+            setattr(self, name, value)
+
     def scattering(self):
         """C_ms (S, n_r, n_θ, n_φ, n_s, W) in W·m⁻²·sr⁻¹·nm⁻¹ at the nodes (the tables times their scale)."""
         return self.scattering_ms * np.exp(self.log_scale)[None, :, None, None, :, None]
@@ -215,4 +226,4 @@ def gather_source(tables, optics):
     return ms_transport.Source("table", ground_albedo=ms_transport.ground_albedo_spectrum(optics),
                                tables=tables.scattering_ms, table_log_scale=tables.log_scale,
                                grid=tables.grid, ground_nodes_rad=tables.grid.sun_zenith_rad[0],
-                               ground_irradiance=tables.ground_irradiance)
+                               ground_irradiance=tables.ground_irradiance, tables_finite=True)

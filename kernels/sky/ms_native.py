@@ -27,6 +27,12 @@ def _dummy(ndim):
     return np.zeros((2,) * ndim)
 
 
+def _checked(tables, declared):
+    """Whether ``tables`` may skip the C check of finite values: declared finite by its maker and
+    still read-only (so not changed since; :class:`kernels.sky.ms_accurate.AccurateTables`)."""
+    return bool(declared) and isinstance(tables, np.ndarray) and not tables.flags.writeable
+
+
 def transport_c(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_cos_phi, source, steps, module=None):
     """The C path of :func:`kernels.sky.ms_transport.transport_numpy` (same arguments and result)."""
     module = module if module is not None else _native.require("sky_ms")
@@ -68,6 +74,6 @@ def transport_c(optics, ray_r, ray_mu, ray_hits_ground, combo_mu_s, combo_cos_ph
                  scattering, np.ascontiguousarray(optics.scattering_species, dtype=np.int32),
                  _f64(optics.solar_irradiance_w_m2_nm, 1), _f64(albedo, 1), np.ascontiguousarray(lut),
                  kinds, _f64(g, 1), _f64(tables, 2), lengths, table, log_scale, sun_nodes, view_nodes, psi,
-                 ground_nodes, ground)
+                 ground_nodes, ground, int(source.kind == "table" and _checked(source.tables, source.tables_finite)))
     native._run_split(lambda begin, stride: module.transport(out, *arguments, begin, stride), rays)
     return out

@@ -49,6 +49,8 @@ class Source:
     psi: np.ndarray = None                     # (n_h, n_μs, W) (psi)
     ground_nodes_rad: np.ndarray = None        # (n_g,) increasing sun zenith at the ground of the ground table
     ground_irradiance: np.ndarray = None       # (n_g, W) W·m⁻²·nm⁻¹ (table, psi), > 0
+    tables_finite: bool = False                # ``tables`` already checked finite (and read-only): the C path
+                                               # skips its own check (sky_ms.c)
 
 
 def ground_albedo_spectrum(optics):

@@ -11,7 +11,13 @@
  * the rays begin, begin + stride, ... and releases the GIL while it computes, so Python
  * runs it on 2 threads (kernels/sky/ms_native.py).  The caller validates the physical
  * ranges; this file checks every argument with checks.h (dtype, layout, finite values,
- * shapes, begin/stride) and clamps both ends of every table index (table_index).
+ * shapes, begin/stride) and clamps both ends of every table index (table_index).  One
+ * exception: the caller may declare the "table" source's tables already found finite
+ * (tables_finite = 1; kernels/sky/ms_accurate.py checks a table once, when it is made or
+ * read, and keeps it read-only), because that check of tens of MB would otherwise be
+ * repeated by every thread of every gather and cost more than the gather's march.  The
+ * tables' values never index memory, so skipping it can only give a non-finite radiance,
+ * never an out-of-bounds read.
  *
  * Why one file: one C file is one extension module (setup.py builds each src/<name>.c into
  * _<name>); the four sources share the march and are selected per call, so they stay
@@ -349,8 +355,8 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
         *sun_nodes_a, *view_nodes_a,
         *psi_a, *ground_nodes_a, *ground_a;
     double planet, top;
-    int steps, mode, begin, stride;
-    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!ddiiO!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!ii", &PyArray_Type, &out_a,
+    int steps, mode, tables_finite, begin, stride;
+    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!ddiiO!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!O!iii", &PyArray_Type, &out_a,
                           &PyArray_Type, &ray_r_a, &PyArray_Type, &ray_mu_a, &PyArray_Type, &hits_a, &PyArray_Type,
                           &mu_s_a, &PyArray_Type, &cos_phi_a, &planet, &top, &steps, &mode, &PyArray_Type, &layers_a,
                           &PyArray_Type, &counts_a, &PyArray_Type, &ext_a, &PyArray_Type, &sca_a, &PyArray_Type,
@@ -358,7 +364,8 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
                           &PyArray_Type, &kinds_a, &PyArray_Type, &g_a, &PyArray_Type, &ptables_a, &PyArray_Type,
                           &plengths_a, &PyArray_Type, &tables_a, &PyArray_Type, &log_scale_a, &PyArray_Type,
                           &sun_nodes_a, &PyArray_Type, &view_nodes_a, &PyArray_Type, &psi_a,
-                          &PyArray_Type, &ground_nodes_a, &PyArray_Type, &ground_a, &begin, &stride)) {
+                          &PyArray_Type, &ground_nodes_a, &PyArray_Type, &ground_a, &tables_finite, &begin,
+                          &stride)) {
         return NULL;
     }
     Context c;
@@ -373,7 +380,8 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
         || !check_array(lut_a, NPY_FLOAT64, 3, "lut") || !check_input(kinds_a, NPY_INT32, 1, FUNCTION, "phase_kinds")
         || !check_array(g_a, NPY_FLOAT64, 1, "phase_g") || !check_array(ptables_a, NPY_FLOAT64, 2, "phase_tables")
         || !check_input(plengths_a, NPY_INT32, 1, FUNCTION, "phase_lengths")
-        || !check_array(tables_a, NPY_FLOAT64, 6, "tables") || !check_array(log_scale_a, NPY_FLOAT64, 2, "log_scale") || !check_array(sun_nodes_a, NPY_FLOAT64, 1, "sun_nodes")
+        || !check_input(tables_a, NPY_FLOAT64, 6, FUNCTION, "tables")
+        || (!tables_finite && !check_finite(tables_a, FUNCTION, "tables")) || !check_array(log_scale_a, NPY_FLOAT64, 2, "log_scale") || !check_array(sun_nodes_a, NPY_FLOAT64, 1, "sun_nodes")
         || !check_array(view_nodes_a, NPY_FLOAT64, 1, "view_nodes")
         || !check_array(psi_a, NPY_FLOAT64, 3, "psi") || !check_array(ground_nodes_a, NPY_FLOAT64, 1, "ground_nodes")
         || !check_array(ground_a, NPY_FLOAT64, 2, "ground_irradiance")) {
