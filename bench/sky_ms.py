@@ -13,6 +13,17 @@ Sections (each prints a Markdown table and writes bench/out/sky_ms_<section>.jso
     suns at −2°, −6° and −10°: median and max relative spectral radiance error; and the
     converged solution against the MC reference at a subset (6 directions × 4
     wavelengths per case).
+``--grid SPEC [SPEC ...]``
+    Table-size candidates, each SPEC a comma-separated list of changes to the default
+    (``azimuth=17``, ``orders=6``, ``gsky=96,gground=16,gcols=32`` for the gather's table,
+    ``gsteps=32``, any other ms_grid.TableSize field), in the bake of the default scene's
+    three situations (the ``[meta.sky]`` of kernels/data/measured_sky_errors.toml; 12
+    wavelengths, 32 view steps, the fine table) against a finer reference (20×40×37×33
+    tables, 12 + 12 Gauss nodes, 24 steps, 12 orders, gathered on 192 + 32 × 64 rays with
+    48 steps; its tables cached in bench/out/ms-cache): median and worst relative luminance
+    error at 600 error directions, where the worst pixel lies (view zenith, azimuth from the
+    sun), and the candidate's table CPU seconds at those wavelengths (phase matrices included
+    the first time a grid is seen).
 ``--speed``
     The 512×256 bake with multiple scattering off / fast / accurate (tables cached, and
     cold), the accurate tables of a new atmosphere at 32 wavelengths, and Blender 5.0's
@@ -24,10 +35,12 @@ Sections (each prints a Markdown table and writes bench/out/sky_ms_<section>.jso
     .venv/bin/python bench/sky_ms.py --convergence    # 20–60 minutes (MC)
 """
 import argparse
+import dataclasses
 import importlib.util
 import json
 import os
 import platform
+import resource
 import sys
 import time
 
@@ -44,7 +57,7 @@ from tests.reference import monte_carlo  # noqa: E402
 
 OUT = os.path.join(REPO, "bench", "out")
 WAVELENGTHS = np.linspace(360.0, 830.0, 32)[::6]          # 6 of the default 32 (each λ is independent)
-CONVERGED_SIZE = ms_grid.TableSize(24, 48, 49, 21, 16, 32)
+CONVERGED_SIZE = ms_grid.TableSize(24, 48, 49, 33, 16, 32)
 CONVERGED = ms.Settings("accurate", table_size=CONVERGED_SIZE, max_order=16, tolerance=0.0, gather_steps=48)
 SIZES = {"8x12x13x7 q4 s8": ms_grid.TableSize(8, 12, 13, 7, 4, 8), "default": ms_grid.TableSize(),
          "16x28x37x13 q12 s24": ms_grid.TableSize(16, 28, 37, 13, 12, 24), "converged": CONVERGED_SIZE}
@@ -134,13 +147,13 @@ def convergence(paths):
     return rows
 
 
-QUICK_CONVERGED = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 21, 12, 24), max_order=12,
+QUICK_CONVERGED = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 33, 12, 24), max_order=12,
                               tolerance=0.0, gather_steps=48)
 
 
 def accuracy(quick=False):
     """``quick``: 4 wavelengths, 100 + 20 directions, and the reference of bench/tradeoffs_ms.py
-    (20×40×37×21 tables, 12 + 12 Gauss nodes, 24 steps, 12 orders + tail, 48 gather steps)."""
+    (20×40×37×33 tables, 12 + 12 Gauss nodes, 24 steps, 12 orders + tail, 48 gather steps)."""
     global WAVELENGTHS
     reference_settings = CONVERGED
     if quick:
@@ -165,6 +178,71 @@ def accuracy(quick=False):
                       f"{row['accurate']['max']:.2%} | {row['fast']['median']:.2%} | {row['fast']['max']:.2%} | "
                       f"{row['off']['median']:.1%} |", flush=True)
     return rows
+
+
+GRID_WAVELENGTHS = np.linspace(360.0, 830.0, 12)
+GRID_REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 33, 12, 24), max_order=12,
+                             tolerance=0.0, gather_steps=48, gather_table=((192, 32), 64))
+SIZE_FIELDS = ("altitudes", "sun_zenith", "view_zenith", "azimuth", "quadrature", "steps")
+
+
+def grid_settings(spec):
+    """The accurate Settings of a --grid SPEC ("" is the default)."""
+    changes = dict(item.split("=") for item in spec.split(",") if item)
+    unknown = set(changes) - set(SIZE_FIELDS) - {"orders", "gsteps", "gsky", "gground", "gcols"}
+    if unknown:
+        raise SystemExit(f"--grid: unknown field(s) {sorted(unknown)} in {spec!r}")
+    default = ms.Settings("accurate")
+    size = dataclasses.replace(default.table_size, **{k: int(v) for k, v in changes.items() if k in SIZE_FIELDS})
+    (sky_rows, ground_rows), columns = default.gather_table
+    return dataclasses.replace(default, table_size=size, max_order=int(changes.get("orders", default.max_order)),
+                               gather_steps=int(changes.get("gsteps", default.gather_steps)),
+                               gather_table=((int(changes.get("gsky", sky_rows)), int(changes.get("gground", ground_rows))),
+                                             int(changes.get("gcols", columns))))
+
+
+def cpu_seconds():
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def grid(specs):
+    from kernels import quality_model
+    from kernels.sky import table
+
+    model, situations = quality_model.measurement_situations()
+    optics = build_optics(model, GRID_WAVELENGTHS)
+    lut = optical_depth.column_lut(optics)
+    cache = os.path.join(OUT, "ms-cache")
+    base = dict(wavelengths=GRID_WAVELENGTHS, view_steps=32, table_zenith=(192, 32), table_azimuth=64,
+                time_limit_s=float("inf"))
+    references = {}
+    for name, elevation, azimuth in situations:
+        sun = sky.sun_direction(elevation, azimuth)
+        rows, cols = quality_model.reference_pixels(600, sun)
+        image = sky.bake_equirect(model, sun, 512, 256, multiple_scattering=GRID_REFERENCE, cache_dir=cache,
+                                  **base).image
+        references[name] = (sun, rows, cols, image[rows, cols].astype(float))
+    out = []
+    for spec in specs:
+        settings = grid_settings(spec)
+        ms_cache.clear_memory()
+        cpu, started = cpu_seconds(), time.perf_counter()
+        tables = ms.tables(optics, settings, lut, time_limit_s=float("inf"))
+        row = {"spec": spec or "default", "tables_cpu_s": cpu_seconds() - cpu,
+               "tables_wall_s": time.perf_counter() - started, "orders": tables.orders}
+        for name, (sun, rows, cols, reference) in references.items():
+            image = sky.bake_equirect(model, sun, 512, 256, multiple_scattering=settings, **base).image
+            error = quality_model.relative_luminance_error(image[rows, cols], reference)
+            worst = int(np.argmax(error))
+            row[name] = {"median": float(np.median(error)), "max": float(error.max()),
+                         "worst_zenith_deg": float((rows[worst] + 0.5) * 180.0 / 256),
+                         "worst_azimuth_from_sun_deg": float(np.degrees(table.relative_azimuths(512, sun)[cols[worst]]))}
+        out.append(row)
+        print(f"| {row['spec']} | {row['orders']} | {row['tables_cpu_s']:.2f} | "
+              + " | ".join(f"{row[n]['median']:.2%} / {row[n]['max']:.2%} at {row[n]['worst_zenith_deg']:.0f}°, "
+                           f"{row[n]['worst_azimuth_from_sun_deg']:.0f}°" for n in references) + " |", flush=True)
+    return out
 
 
 def timed(function, repeats=3):
@@ -226,6 +304,8 @@ def main():
     parser.add_argument("--convergence", action="store_true")
     parser.add_argument("--accuracy", action="store_true")
     parser.add_argument("--speed", action="store_true")
+    parser.add_argument("--grid", nargs="*", metavar="SPEC", help="table-size candidates (see the module docstring; "
+                                                                  "'' is the default)")
     parser.add_argument("--quick", action="store_true", help="--accuracy on 4 wavelengths, fewer directions and a "
                                                               "cheaper reference")
     parser.add_argument("--paths", type=int, default=200000, help="MC paths per direction and wavelength")
@@ -234,7 +314,8 @@ def main():
     os.makedirs(OUT, exist_ok=True)
     for name, enabled, function in (("speed", args.speed, speed),
                                     ("accuracy", args.accuracy, lambda: accuracy(args.quick)),
-                                    ("convergence", args.convergence, lambda: convergence(args.paths))):
+                                    ("convergence", args.convergence, lambda: convergence(args.paths)),
+                                    ("grid", args.grid is not None, lambda: grid(args.grid or [""]))):
         if enabled:
             started = time.perf_counter()
             result = function()

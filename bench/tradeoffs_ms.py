@@ -27,9 +27,9 @@ from tradeoffs_report import Section, Table, _fmt, _pareto_axes, _save_figure  #
 
 BASE = dict(wavelengths=32, view_steps=32, table="fine")
 # The converged accurate solution of this section: 20 altitudes x 40 sun offsets x 37 view zeniths
-# x 21 azimuths, 12 Gauss nodes a side, 24 steps a piece, 12 orders plus the geometric tail,
+# x 33 azimuths (twice the default's resolution in azimuth), 12 Gauss nodes a side, 24 steps a piece, 12 orders plus the geometric tail,
 # gathered on 192+32 x 64 rays with 48 steps a piece.  It costs a few minutes at 32 wavelengths.
-REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 21, 12, 24), max_order=12,
+REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 33, 12, 24), max_order=12,
                         tolerance=0.0, gather_steps=48, gather_table=((192, 32), 64))
 CANDIDATES = [("off", 8), ("fast", 8)] + [("accurate", n) for n in (2, 3, 4, 6, 8, 12)]
 
@@ -94,7 +94,7 @@ def ms_section(args, context):
     section.results["model_rows"] = model_rows
     names = [s.name for s in situations]
     section.tables.append(Table(
-        "Multiple scattering against the converged accurate solution (tables 20×40×37×21, 12 Gauss nodes "
+        "Multiple scattering against the converged accurate solution (tables 20×40×37×33, 12 Gauss nodes "
         "a side, 24 steps a piece, 12 orders + tail; gather on 192+32 × 64 rays, 48 steps), all bakes with 32 "
         "wavelengths, 32 steps and the fine table, so only the multiple-scattering part differs; errors "
         "relative to the total radiance, worst situation; extra s: bake time over 'off', tables in memory; "

@@ -66,7 +66,7 @@ TABLE_SIZES = {
 
 # ----- sky settings ---------------------------------------------------------------------
 MULTIPLE_SCATTERING_METHODS = ("off", "fast", "accurate")
-DEFAULT_ORDERS = 8                  # kernels.sky.ms_accurate.DEFAULT_MAX_ORDER
+DEFAULT_ORDERS = 6                  # kernels.sky.ms_accurate.DEFAULT_MAX_ORDER
 
 
 @dataclasses.dataclass(frozen=True)

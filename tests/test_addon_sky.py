@@ -208,6 +208,22 @@ def test_rebake_reuses_the_cache_and_a_change_rebakes(baked):
         sky_world.bake_and_apply_sky(scene)
 
 
+def test_other_multiple_scattering_tables_rebake(baked, monkeypatch):
+    """The bake's inputs hold everything its multiple-scattering tables are made with (sizes,
+    gather, the grid's constants), not only the method and orders: a bake made with other
+    tables (an older default grid) is out of date, not reused."""
+    scene, result, _ = baked
+    sky_world = addon_module("skyaddon.sky")
+    inputs = addon_module("skyaddon.sky.inputs")
+    ms_grid = addon_module("kernels.sky.ms_grid")
+    tables = inputs.sky_inputs(scene)["multiple_scattering_tables"]
+    assert tables["method"] == "accurate" and tables["table_size"] == ms_grid.TableSize().as_dict()
+    assert tables["grid"] == ms_grid.signature()
+    assert sky_world.sky_status(scene) == "BAKED"
+    monkeypatch.setattr(ms_grid, "SUN_OFFSET_BUMPS", ms_grid.SUN_OFFSET_BUMPS[:1])
+    assert sky_world.sky_status(scene) == "OUT_OF_DATE"
+
+
 def test_sun_from_a_lamp_follows_its_rotation(baked):
     scene, _, _ = baked
     sky_world = addon_module("skyaddon.sky")

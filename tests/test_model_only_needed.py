@@ -267,12 +267,13 @@ def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolera
     assert result["parameters"]["table_zenith"] == choice["table_zenith"]
     assert result["inputs"]["multiple_scattering"] == {"method": choice["multiple_scattering"],
                                                        "orders": choice["orders"]}
-    # Never dearer than the converged defaults (32 wavelengths × 32 steps, accurate, 8 orders),
+    # Never dearer than the converged defaults (32 wavelengths × 32 steps, accurate, its default orders),
     # cheaper when loose ...
     combined = scene_needs.combined_rows(quality_model.load_measured_sky_errors(),
                                          quality_model.load_measured_multiple_scattering_errors())
     default = next(r for r in combined if (r["wavelengths"], r["view_steps"], r["table"], r["multiple_scattering"],
-                                           r["orders"]) == (32, 32, "default", "accurate", 8))
+                                           r["orders"]) == (32, 32, "default", "accurate",
+                                                            quality_model.DEFAULT_ORDERS))
     assert choice["seconds"] <= default["seconds_c"]
     if tolerance >= 0.2:
         assert choice["seconds"] < default["seconds_c"]

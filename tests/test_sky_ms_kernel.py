@@ -134,6 +134,29 @@ def test_disk_cache_is_verified_before_reuse(tmp_path, monkeypatch):
     assert calls == [1, 1]
 
 
+def test_tables_are_checked_finite_once_and_kept_read_only():
+    """The gather's C transport skips its check of the tables' values only for tables found
+    finite when made and unchanged since (read-only); any other table is still checked."""
+    optics = build_optics(atmosphere.load_preset("earth-clear"), WAVELENGTHS)
+    lut = optical_depth.column_lut(optics)
+    tables = ms.tables(optics, SMALL_ACCURATE, lut)
+    with pytest.raises(ValueError, match="read-only"):
+        tables.scattering_ms[0, 0, 0, 0, 0, 0] = 1.0
+    bad = np.array(tables.scattering_ms)
+    bad[0, 1, 2, 3, 4, 0] = np.nan
+    with pytest.raises(ValueError, match="multiple_scattering.scattering_ms: must be finite"):
+        dataclasses.replace(tables, scattering_ms=bad)
+    source = ms.gather_source(tables, optics)
+    assert source.tables_finite
+    rays = (np.full(3, optics.planet_radius_m), np.array([0.9, 0.1, -0.5]), np.array([False, False, True]),
+            [0.5], [[1.0, 0.0]] * 3)
+    c = ms.ms_native.transport_c(optics, *rays, source, 8)
+    assert np.allclose(c, ms.ms_transport.transport_numpy(optics, *rays, source, 8), rtol=1e-9, atol=0)
+    declared = dataclasses.replace(source, tables=bad, tables_finite=True)     # writable: not believed
+    with pytest.raises(ValueError, match="tables: must be finite"):
+        ms.ms_native.transport_c(optics, *rays, declared, 8)
+
+
 def test_cache_key_follows_every_input():
     model = atmosphere.load_preset("earth-clear")
     base = build_optics(model, WAVELENGTHS)

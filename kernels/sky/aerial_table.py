@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from .. import spectra
-from . import aerial, geometry, optical_depth
+from . import aerial, geometry, ms_grid, optical_depth
 from .optics import build_optics
 from .radiance import check_altitude, check_directions
 
@@ -42,11 +42,12 @@ from .radiance import check_altitude, check_directions
 # (docs/NUMERICS.md "Aerial perspective"): ≤ 0.9 % of the composite T·L + L_in for objects
 # up to 4 km high and 35 km away, suns at 3° and 30°.
 DEFAULT_ROWS = 96            # latitude nodes
-# Relative-azimuth nodes, 7.5° apart: the multiple-scattering source is interpolated linearly
-# between its own azimuth nodes, uniform on [0, π] (kernels.sky.ms_grid: 9 or 13 of them), so it
-# bends on them; 25 columns include every node of either grid and interpolate it on its own
-# kinks (24 columns, 7.8° apart, put a 3° sunset 4.9 % off, 25 columns 0.4 %: docs/NUMERICS.md).
-DEFAULT_COLUMNS = 25
+# Relative-azimuth nodes: the multiple-scattering source is interpolated linearly between its
+# own azimuth nodes, uniform on [0, π] (kernels.sky.ms_grid), so it bends on them; columns
+# halfway between them as well as on them (2·(n − 1) + 1: 33 for the default 17 nodes, 5.6°
+# apart) interpolate it on its own kinks (with 13 nodes, 24 columns, 7.8° apart, put a 3°
+# sunset 4.9 % off, 25 columns 0.4 %: docs/NUMERICS.md).
+DEFAULT_COLUMNS = 2 * (ms_grid.TableSize().azimuth - 1) + 1
 DEFAULT_SHELLS = 24          # distance nodes after the camera
 DEFAULT_DISTANCE_EXPONENT = 2.5   # d_k = D·(k/K)^p
 DEFAULT_STEPS_PER_SHELL = 2  # march segments per shell on top of the node distances

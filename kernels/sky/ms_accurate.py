@@ -37,7 +37,7 @@ import numpy as np
 from . import ms_grid, ms_transport
 
 PHASE_SUBSAMPLES = 3
-DEFAULT_MAX_ORDER = 8
+DEFAULT_MAX_ORDER = 6    # + the geometric tail: within 0.04 % of 8 orders, 4 are 0.4–0.8 % off (docs/TRADEOFFS.md)
 DEFAULT_TOLERANCE = 1e-3
 MAX_TAIL_RATIO = 0.9
 

@@ -22,12 +22,14 @@ Our own grid (not Bruneton's texture layout):
   on the shadow behind it (:data:`SUN_OFFSET_BUMPS`; measured in docs/NUMERICS.md);
 * view-zenith nodes θ_k = π/2 + (π/2)·sign(s)|s|^p, s uniform on [−1, 1], p =
   :data:`VIEW_CROWDING` (1, uniform: crowding them at the horizon, p = 2, changed the
-  sunset sky's worst pixel by < 0.5 %, docs/NUMERICS.md);
-* azimuth nodes φ uniform on [0, π]: 13 by default, because near the horizon of a low sun
+  sunset sky's worst pixel by < 0.5 %, docs/NUMERICS.md); 31 by default (25 left a −4°
+  twilight's low sky 2.5 % off, 31 2.1 %);
+* azimuth nodes φ uniform on [0, π]: 17 by default, because near the horizon of a low sun
   C_s falls steeply with the azimuth from the sun (the aureole, scattered again through the
-  aerosol's forward peak): against 25 nodes the worst horizon pixel of a 3° sunset is 8.8 %
-  off with 9 nodes, 3.8 % with 13, 2.0 % with 17 (at 40–65° from the sun; crowding the
-  nodes toward the sun made it worse; docs/NUMERICS.md).
+  aerosol's forward peak): against 33 nodes the worst horizon pixel of a 3° sunset is 4.1 %
+  off with 13 nodes and 2.4 % with 17 (at 43° from the sun), 1.9 % with 17 once the bake's
+  gather has a column on every node (crowding the nodes toward the sun made it worse;
+  docs/NUMERICS.md, bench/sky_ms.py --grid).
 
 The stored quantity is the phase-weighted incident radiance of each scattering species s,
 C_s(r, μ_s, θ, φ) = ∫ P_s(ω·ω′) L(r, μ_s, ω′) dω′ (W·m⁻²·sr⁻¹·nm⁻¹), so the scattering
@@ -67,8 +69,8 @@ class TableSize:
 
     altitudes: int = 16       # altitude nodes
     sun_zenith: int = 28      # sun nodes (in u = θ_s − θ_h(r))
-    view_zenith: int = 25     # θ nodes of the C tables
-    azimuth: int = 13         # φ nodes on [0, π]
+    view_zenith: int = 31     # θ nodes of the C tables
+    azimuth: int = 17         # φ nodes on [0, π]
     quadrature: int = 10      # Gauss nodes on each side of the horizon (incident directions)
     steps: int = 16           # march steps per monotone piece of a ray
 

@@ -34,8 +34,12 @@ DEFAULT_METHOD = "accurate"
 DEFAULT_GATHER_STEPS = 16            # per monotone piece of a view ray
 # The bake gathers on its own 2D table, (sky rows, ground rows) × azimuth columns, whatever
 # the single-scattering table: multiple scattering varies slowly with direction, so it needs
-# a quarter of the day-time table's rays (measured in docs/NUMERICS.md).
-DEFAULT_GATHER_TABLE = ((48, 8), 16)
+# about a quarter of the day-time table's rays (measured in docs/NUMERICS.md).  Its columns
+# are the accurate tables' own azimuth nodes (None: ``table_size.azimuth`` of them), on whose
+# kinks the linear lookup bends: 16 columns over 17 nodes left a 3° sunset's horizon 2.4 %
+# off, 17 columns 1.9 % (33: the same; bench/sky_ms.py --grid).
+DEFAULT_GATHER_ROWS = (48, 8)
+DEFAULT_GATHER_TABLE = None
 # Seconds per term (a ray × combo × step × corner × species × wavelength multiply-add of the
 # table march), measured with bench/sky_ms.py --speed on the 2-core machine.
 SECONDS_PER_TERM = {"c": 1e-9, "numpy": 2e-8}
@@ -62,6 +66,8 @@ class Settings:
             raise ValueError(f"multiple_scattering: expected one of {list(METHODS)}, got {self.method!r}")
         if not isinstance(self.table_size, ms_grid.TableSize):
             raise ValueError(f"multiple_scattering.table_size: expected a TableSize, got {self.table_size!r}")
+        if self.gather_table is None:
+            object.__setattr__(self, "gather_table", (DEFAULT_GATHER_ROWS, int(self.table_size.azimuth)))
         for name, low in (("max_order", 2), ("gather_steps", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:

@@ -21,6 +21,7 @@ import numpy as np
 
 from ... import kernels
 from ...kernels import atmosphere, common, preetham, quality_model, scene_needs
+from ...kernels.sky import ms_grid, multiple_scattering
 from .. import convert, ranges, scene_fit, sun_place
 from .. import quality as quality_presets
 
@@ -97,7 +98,7 @@ def multiple_scattering_choice(quality, choice=None):
 
     With a sky tolerance, the method and order count that ``choose_sky_quality`` chose with
     the rest of the settings; otherwise the quality level's ``[sky]`` (preview and final:
-    accurate, 8 orders).
+    accurate, 6 orders).
     """
     if choice and "multiple_scattering" in choice:
         return {"method": choice["multiple_scattering"], "orders": int(choice["orders"])}
@@ -112,6 +113,17 @@ def multiple_scattering_setting(inputs):
     if not multiple:
         return "off"
     return {"method": multiple["method"], "max_order": int(multiple["orders"])}
+
+
+def multiple_scattering_tables(inputs):
+    """Everything the multiple-scattering tables and gather of these inputs are computed with
+    beyond the method and orders (table sizes, quadrature, gather, the grid's constants), so a
+    changed default re-bakes the sky instead of reusing a bake made with the old tables; None
+    when off."""
+    settings = multiple_scattering.settings_from(multiple_scattering_setting(inputs))
+    if settings.method == "off":
+        return None
+    return dict(settings.as_dict(), grid=ms_grid.signature())
 
 
 def multiple_scattering_expected_error(method, orders):
@@ -174,6 +186,7 @@ def sky_inputs(scene, sun_dir=None, sky_settings=None):
         inputs["sky_settings"] = None if not choice else {
             key: choice[key] for key in ("wavelengths", "view_steps", "table", "expected_error")}
         inputs["multiple_scattering"] = multiple_scattering_choice(settings.quality, choice)
+        inputs["multiple_scattering_tables"] = multiple_scattering_tables(inputs)
     else:
         inputs["turbidity"] = round(float(settings.turbidity), 9)
     inputs["kernel_version"] = getattr(kernels, "KERNEL_VERSION", "0")
