@@ -248,7 +248,7 @@ def _relative_luminance_error(image, reference):
     return float(np.max(np.abs(y - y_ref) / np.maximum(y_ref, floor)))
 
 
-@pytest.mark.parametrize("tolerance", [0.1, 0.2])
+@pytest.mark.parametrize("tolerance", [0.07, 0.1])    # the smallest reachable is ≈ 5.4 % (docs/TRADEOFFS.md)
 def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolerance):
     sky_world = addon["sky_world"]
     scene = _camera_scene(48, 30)
@@ -275,7 +275,7 @@ def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolera
                                            r["orders"]) == (32, 32, "default", "accurate",
                                                             quality_model.DEFAULT_ORDERS))
     assert choice["seconds"] <= default["seconds_c"]
-    if tolerance >= 0.2:
+    if tolerance >= 0.1:
         assert choice["seconds"] < default["seconds_c"]
     # ... and within the tolerance of the converged sky.
     error = _relative_luminance_error(_read_exr(result["image_path"]), converged)

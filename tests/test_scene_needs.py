@@ -242,8 +242,8 @@ def references():
 
 def _best_combined_error():
     """The smallest measured relative_max (with ΔE00 ≤ 1) of a whole sky: single plus multiple
-    scattering (the multiple-scattering part alone is measured at 3 % on the default scene's
-    sunset horizon, so sky tolerances are multiples of this floor)."""
+    scattering (the multiple-scattering part alone is measured at 2.1 % at the default scene's
+    twilight horizon, so sky tolerances are multiples of this floor)."""
     combined = scene_needs.combined_rows(quality_model.load_measured_sky_errors(),
                                          quality_model.load_measured_multiple_scattering_errors())
     return min(r["relative_max"] for r in combined if r["delta_e_max"] <= scene_needs.MAX_DELTA_E)
