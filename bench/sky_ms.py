@@ -25,8 +25,10 @@ Sections (each prints a Markdown table and writes bench/out/sky_ms_<section>.jso
     sun), and the candidate's table CPU seconds at those wavelengths (phase matrices included
     the first time a grid is seen).
 ``--speed``
-    The 512×256 bake with multiple scattering off / fast / accurate (tables cached, and
-    cold), the accurate tables of a new atmosphere at 32 wavelengths, and Blender 5.0's
+    The 512×256 bake with multiple scattering off / fast / accurate (tables cached: best of
+    5, wall and CPU s; and cold), the accurate tables of a new atmosphere at 32 wavelengths
+    (phase matrices cached, as for a new atmosphere in the same process, and not, as in a
+    new process), and Blender 5.0's
     own Single and Multiple Scattering precompute in the same run (bench/sky.py's
     method), with the machine load.
 
@@ -245,12 +247,17 @@ def grid(specs):
     return out
 
 
-def timed(function, repeats=3):
-    best, value = float("inf"), None
+def timed(function, repeats=3, cpu=None):
+    """(best wall s, value); with a list ``cpu``, the best CPU s of this process (every thread) is
+    appended to it (on a shared machine wall time measures the load as well)."""
+    best, best_cpu, value = float("inf"), float("inf"), None
     for _ in range(repeats):
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), cpu_seconds()
         value = function()
         best = min(best, time.perf_counter() - started)
+        best_cpu = min(best_cpu, cpu_seconds() - cpu_started)
+    if cpu is not None:
+        cpu.append(best_cpu)
     return best, value
 
 
@@ -273,21 +280,30 @@ def speed():
             def bake():
                 optical_depth.clear_lut_cache()
                 return sky.bake_equirect(model, sun, 512, 256, multiple_scattering=method)
-            warm, _ = timed(bake)
+            warm_cpu = []
+            warm, _ = timed(bake, repeats=5, cpu=warm_cpu)
 
             def cold_bake():
                 ms_cache.clear_memory()
                 return bake()
             cold, _ = timed(cold_bake, repeats=1 if method == "accurate" else 3)
-            rows.append({"sun_elevation_deg": elevation, "method": method, "warm_s": warm, "cold_s": cold})
-            print(f"| {elevation:g}° | {method} | {warm:.3f} | {cold:.3f} |", flush=True)
+            rows.append({"sun_elevation_deg": elevation, "method": method, "warm_s": warm, "warm_cpu_s": warm_cpu[0],
+                         "cold_s": cold, "load": load()[0]})
+            print(f"| {elevation:g}° | {method} | {warm:.3f} | {warm_cpu[0]:.3f} | {cold:.3f} | {load()[0]:.1f} |",
+                  flush=True)
     optics = build_optics(model, np.linspace(360.0, 830.0, 32))
     lut = optical_depth.column_lut(optics)
-    ms_cache.clear_memory()
-    started, cpu = time.perf_counter(), time.process_time()
-    tables = ms.tables(optics, "accurate", lut)
-    results["accurate_tables_32wl"] = {"wall_s": time.perf_counter() - started, "cpu_s": time.process_time() - cpu,
-                                       "orders": tables.orders}
+    from kernels.sky import ms_accurate
+    for name, fresh in (("accurate_tables_32wl", False), ("accurate_tables_32wl_new_process", True)):
+        # A new atmosphere with the same phase functions in the same process reuses the phase
+        # matrices (they depend on the phases and the grid only); a new process computes them too.
+        ms_cache.clear_memory()
+        if fresh:
+            ms_accurate._PHASE_CACHE.clear()
+        started, cpu = time.perf_counter(), cpu_seconds()
+        tables = ms.tables(optics, "accurate", lut)
+        results[name] = {"wall_s": time.perf_counter() - started, "cpu_s": cpu_seconds() - cpu,
+                         "orders": tables.orders, "load": load()[0]}
     ms_cache.clear_memory()
     started = time.perf_counter()
     ms.tables(optics, "fast", lut)
