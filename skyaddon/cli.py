@@ -152,13 +152,15 @@ def build_parser():
     render.add_argument("--sun-azimuth", type=_float, metavar="DEG",
                         help="override the sun azimuth (clockwise from north, as the Sun Position add-on)")
     render.add_argument("--voxel-size", type=_float, metavar="M",
-                        help="override every cloud's voxel size in metres")
+                        help="override every cloud's voxel size in metres, the clouds of "
+                             "cloud fields included")
     render.add_argument("--no-clouds", action="store_true", help="render without clouds")
     render.add_argument("--camera", choices=("scene", "panorama"), default="scene",
                         help="'panorama' swaps in an equirectangular camera at the scene camera's place")
     render.add_argument("--emissive-preview", action="store_true",
                         help="the fast emissive self-lighting approximation of the clouds (biased)")
-    render.add_argument("--seed", type=int, default=None, help="override every cloud's noise seed")
+    render.add_argument("--seed", type=int, default=None, help="override every cloud's noise seed and every cloud field's seed (its "
+                             "positions, sizes and noise)")
     render.add_argument("--save-blend", metavar="FILE",
                         help="also save the assembled scene (baked, set up) as a .blend")
     render.add_argument("--cache", metavar="DIR",

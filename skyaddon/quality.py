@@ -48,6 +48,7 @@ class QualityPreset:
     sky_multiple_scattering_orders: int  # highest scattering order of "accurate"
     volume_clipping: float           # Volume data render clipping (Cycles drops σt below it)
     field_pixels_per_voxel: float    # cloud fields' automatic voxels: pixels per voxel edge at each cloud's nearest point
+    field_step_rate: float           # cloud fields' ray-marching step in voxels (each field volume's step size)
     volume_biased: bool              # Cycles' biased ray marching instead of null scattering
     volume_step_rate: float          # ray-marching step = rate × voxel size (biased only)
     expected_render_time_s: float    # measured (docs/TRADEOFFS_CYCLES.md, the preset's comments)
@@ -79,6 +80,7 @@ _SCHEMA = (
     ("sky", "multiple_scattering_orders", int, 2, 64, "sky_multiple_scattering_orders"),
     ("clouds", "volume_clipping", float, 0.0, 1.0, "volume_clipping"),
     ("clouds", "field_pixels_per_voxel", float, 0.25, 64.0, "field_pixels_per_voxel"),
+    ("clouds", "field_step_rate", float, 0.25, 64.0, "field_step_rate"),
     ("light_paths", "volume_biased", bool, None, None, "volume_biased"),
     ("light_paths", "volume_step_rate", float, 0.01, 100.0, "volume_step_rate"),
     ("expected", "render_time_s", float, 0.0, 1e7, "expected_render_time_s"),

@@ -1,6 +1,7 @@
 """Cloud fields in Blender (skyaddon/clouds/fields.py, operators/cloud_field.py): a plane or
 an empty as the region, Bake Clouds baking only what the camera sees and only what changed,
 Make Editable, the ice phase of cirrus in Cycles, and a tiny render whose clouds show."""
+import json
 import math
 
 import bpy
@@ -122,6 +123,14 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     assert len(members) == len(set(members)) == report["baked"] - report["empty"] > 0
     assert 0 < len(volumes) == report["volumes"] <= len(members)
     assert all(o.data.render.space == "WORLD" and o.data.filepath for o in volumes)
+    # Each field volume steps by the quality level's field_step_rate voxels (0: Cycles' own
+    # step of one voxel).
+    rate = addon_module("skyaddon.quality").load_quality(scene.skyaddon.quality).field_step_rate
+    index = json.load(open(field.skyaddon_field.baked_index, encoding="utf-8"))
+    voxel_of = {v["clouds"][0]: v["voxel_size_m"] for v in index["volumes"]}
+    for obj in volumes:
+        expected = rate * voxel_of[obj["skyaddon_clouds"].split(",")[0]] if rate != 1.0 else 0.0
+        assert obj.data.render.step_size == pytest.approx(expected, rel=1e-6)
     assert clouds.field_status(field, scene) == "BAKED"
 
     # Make Editable: the nearest cloud becomes a metaball holding the same elements.
@@ -156,6 +165,26 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     report = clouds.field_reports(scene)[0]
     assert len(members) == len(set(members)) == report["baked"] + report["reused"] - report["empty"]
     assert len(volumes) == report["volumes"]
+
+
+def test_the_bake_plan_is_computed_once_per_content(monkeypatch):
+    # The panel shows each field's status at every redraw: the plan behind it is cached by
+    # what it is made from, and made again when that changes (here the camera).
+    scene = reset_scene()
+    clouds = addon_module("skyaddon.clouds")
+    fields = addon_module("skyaddon.clouds.fields")
+    field = clouds.add_cloud_field(scene, region_object=_plane(7000.0, 5000.0), **SMALL)
+    camera = _camera(scene, (-3500.0, 0.0, 2.0), (0.0, 0.0, 900.0))
+    scene.render.resolution_x, scene.render.resolution_y = 160, 100
+    made = []
+    original = fields.field_bake.plan_field_bake
+    monkeypatch.setattr(fields.field_bake, "plan_field_bake", lambda *a, **k: made.append(1) or original(*a, **k))
+    generated = fields.generated_field(field)
+    first = fields._plan(field, scene, generated)
+    assert fields._plan(field, scene, generated) is first and len(made) == 1
+    camera.location.x += 500.0
+    bpy.context.view_layer.update()
+    assert fields._plan(field, scene, generated) is not first and len(made) == 2
 
 
 def test_cirrus_renders_with_the_ice_phase_whatever_the_scene_phase():

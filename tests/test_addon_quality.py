@@ -36,8 +36,10 @@ def test_the_three_levels_exist_and_order_by_cost(quality):
         assert higher.sky_texture_width >= lower.sky_texture_width
         # Cloud fields' automatic voxels: never coarser at a higher level.
         assert higher.field_pixels_per_voxel <= lower.field_pixels_per_voxel
+        assert higher.field_step_rate <= lower.field_step_rate
     # Only the preview coarsens them; final and reference keep one pixel per voxel.
     assert final.field_pixels_per_voxel == reference.field_pixels_per_voxel == 1.0
+    assert final.field_step_rate == reference.field_step_rate == 1.0
     # The reference is unbiased by construction: no clamping, no denoiser.
     assert reference.clamp_direct_display == reference.clamp_indirect_display == 0.0
     assert not reference.denoise

@@ -150,3 +150,23 @@ def test_an_open_blend_renders_at_its_own_resolution_and_the_sky_is_baked_for_it
     pipeline.setup_render(scene, request, plan, False)
     assert (scene.render.resolution_x, scene.render.resolution_y) == (320, 200)
     assert sky.texture_size(scene) == baked_for
+
+
+def test_seed_and_voxel_size_overrides_reach_the_cloud_fields(tmp_path):
+    """--seed and --voxel-size apply to a scene's cloud fields as to its clouds: the field's
+    seed (another population) and an explicit voxel size for every cloud of it."""
+    enable_addon()
+    pipeline = addon_module("skyaddon.pipeline")
+    reset_scene()
+    default = pipeline.RenderRequest(scene_name="cumulus-field-afternoon", quality="preview", out_dir=str(tmp_path))
+    scene, _built = pipeline.build(default, pipeline.validate(default))
+    fields = [o.skyaddon_field for o in scene.objects if o.skyaddon_field.is_field]
+    assert len(fields) == 1 and fields[0].voxel_size_auto and fields[0].seed == 1
+    reset_scene()
+    request = pipeline.RenderRequest(scene_name="cumulus-field-afternoon", quality="preview", out_dir=str(tmp_path),
+                                     seed=17, voxel_size_m=60.0)
+    scene, _built = pipeline.build(request, pipeline.validate(request))
+    fields = [o.skyaddon_field for o in scene.objects if o.skyaddon_field.is_field]
+    assert len(fields) == 1
+    assert fields[0].seed == 17 and not fields[0].voxel_size_auto
+    assert fields[0].voxel_size_m == pytest.approx(60.0)

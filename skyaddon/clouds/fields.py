@@ -215,13 +215,39 @@ def _field_pixels_per_voxel(scene):
     return quality.load_quality(scene.skyaddon.quality).field_pixels_per_voxel
 
 
+def _field_step_rate(scene):
+    """A field volume's ray-marching step in voxels for the scene's quality level (``[clouds]
+    field_step_rate`` of its preset: 4 at preview, docs/BENCHMARKS.md "Cloud fields")."""
+    return quality.load_quality(scene.skyaddon.quality).field_step_rate
+
+
+_PLANS = {}
+"""Field bake plans by the JSON of what they are made from (the panel asks for one at every
+redraw, to show whether the bake is out of date)."""
+
+
 def _plan(obj, scene, field):
+    """The field's bake plan (``field_bake.plan_field_bake``) for the scene's camera, cached
+    by its inputs: the field's spec and the clouds left in it, the camera, the voxel setting
+    and the memory budget."""
     settings = obj.skyaddon_field
     camera = scene_camera(scene)
     voxel = None if (settings.voxel_size_auto and camera is not None) else settings.voxel_size_m
     ppv = _field_pixels_per_voxel(scene) if voxel is None else 1.0
-    return field_bake.plan_field_bake(field, voxel_size_m=voxel, camera=camera, pixels_per_voxel=ppv,
-                                      memory_budget_bytes=common.memory_limit_bytes())
+    budget = common.memory_limit_bytes()
+    key = json.dumps({"spec": field.spec.to_dict(), "clouds": [c.name for c in field.clouds],
+                      "camera": None if camera is None else [list(map(float, camera.location_m)),
+                                                             list(map(float, camera.forward)),
+                                                             list(map(float, camera.up)),
+                                                             float(camera.horizontal_fov_rad),
+                                                             list(map(int, camera.resolution)), float(camera.far_m)],
+                      "voxel": voxel, "ppv": ppv, "budget": budget}, sort_keys=True)
+    if key not in _PLANS:
+        while len(_PLANS) >= 4:          # a few cameras or fields; never unbounded
+            _PLANS.pop(next(iter(_PLANS)))
+        _PLANS[key] = field_bake.plan_field_bake(field, voxel_size_m=voxel, camera=camera, pixels_per_voxel=ppv,
+                                                 memory_budget_bytes=budget)
+    return _PLANS[key]
 
 
 def bake_and_apply_fields(context_or_scene, progress=None):
@@ -250,6 +276,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
                     if o.get(properties.ROLE_KEY) == FIELD_VOLUME_ROLE}
         kept = set()
         entries = {e["name"]: e for e in index["clouds"]}
+        step_rate = _field_step_rate(scene)
         volume_of = {}
         for volume_entry in index["volumes"]:
             # A merged grid is named by its content; a cloud's own grid by the cloud.
@@ -275,6 +302,10 @@ def bake_and_apply_fields(context_or_scene, progress=None):
             check_grids_load(data, volume_entry["path"])
             data.render.space = "WORLD"
             data.render.precision = "FULL"
+            # Cycles steps a volume by its step size (0: its voxel size) times the scene's
+            # step rate; a field's clouds step by field_step_rate voxels.
+            voxel = float(volume_entry.get("voxel_size_m") or 0.0)
+            data.render.step_size = step_rate * voxel if step_rate != 1.0 and voxel > 0.0 else 0.0
             target.matrix_world = mathutils.Matrix.Identity(4)
             _apply_material(target, CloudMedium(**volume_entry["medium"]), settings, scene, built)
         for key, stale in existing.items():

@@ -217,6 +217,15 @@ def build(request, plan):
             cloud.voxel_size_auto = False      # an explicit size wins
         if request.seed is not None:
             cloud.seed = request.seed
+    for obj in scene.objects:
+        field = getattr(obj, "skyaddon_field", None)
+        if field is None or not field.is_field:
+            continue
+        if request.voxel_size_m is not None:
+            field.voxel_size_m = request.voxel_size_m
+            field.voxel_size_auto = False      # every cloud of the field at that size
+        if request.seed is not None:
+            field.seed = request.seed          # another population, each cloud's noise included
     settings.emissive_preview = bool(request.emissive_preview)
     if request.aerial_perspective:
         settings.aerial_perspective = request.aerial_perspective
