@@ -143,7 +143,21 @@ def _aerial_setup_slices(bpy):
     _addon("skyaddon.clouds.materials").apply_cloud_render_settings(bpy.context.scene)
 
 
+def _field_step(voxels):
+    def change(bpy):
+        """Each field volume's own step size, ``voxels`` of its grid (as field_step_rate sets)."""
+        for obj in _field_volumes(bpy):
+            grids = obj.data.grids
+            grids.load()
+            matrix = grids[0].matrix_object
+            voxel = min(abs(matrix[i][i]) for i in range(3))
+            obj.data.render.step_size = voxels * voxel
+    return change
+
+
 VARIANTS = {
+    "field-step-2": _field_step(2.0),
+    "field-step-4": _field_step(4.0),
     "aerial-setup-slices": _aerial_setup_slices,
     "aerial-setup": _aerial_setup,
     "baseline": lambda bpy: None,
