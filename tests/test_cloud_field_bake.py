@@ -10,7 +10,8 @@ import pytest
 
 from kernels.clouds import __main__ as cli
 from kernels.clouds import field_bake, vdb_io
-from kernels.clouds.field_bake import FieldTooLarge, bake_field, cloud_box_m, plan_field_bake, quantized_voxel_m
+from kernels.clouds.field_bake import (MERGE_ARRAYS, FieldTooLarge, bake_field, cloud_box_m, merge_bytes,
+                                       plan_field_bake, quantized_voxel_m)
 from kernels.clouds.population import FieldSpec, generate_field, write_field
 from kernels.clouds.visibility import PinholeCamera
 from kernels import scene_needs
@@ -135,6 +136,26 @@ def test_bake_writes_index_reuses_unchanged_clouds_and_merged_grids_conserve_den
     per_cloud = total(str(tmp_path / "per"), [v["file"] for v in index["volumes"]])
     summed = total(str(tmp_path / "merged"), [v["file"] for v in merged["volumes"]])
     assert summed == pytest.approx(per_cloud, rel=1e-6)
+    # The merge copies each cloud's active box into dense arrays: the plan's merge estimate
+    # bounds the largest one from the cloud boxes, so a merged plan counts it up front.
+    largest = 0
+    for entry in index["clouds"]:
+        grid = vdb_io.read_density(str(tmp_path / "per" / entry["file"]))
+        if grid.activeVoxelCount():
+            lo, hi = grid.evalActiveVoxelBoundingBox()
+            largest = max(largest, int(np.prod([h - l + 1 for l, h in zip(lo, hi)])))
+    pairs = [(p.cloud.description, p.voxel_size_m) for p in plan.clouds if p.status == "bake"]
+    assert merge_bytes(pairs, 0) >= MERGE_ARRAYS * 4 * largest > 0
+    planned_merge = plan_field_bake(field, voxel_size_m=60.0, mode="merged")
+    assert planned_merge.estimated_bytes == plan.estimated_bytes + merge_bytes(pairs, plan.estimated_bytes)
+    # A budget the per-cloud bake fits but the merge does not: the merged bake is refused
+    # before anything is baked, naming the budget.
+    budget = (plan.estimated_bytes + planned_merge.estimated_bytes) // 2
+    assert plan_field_bake(field, voxel_size_m=60.0, memory_budget_bytes=budget).coarsening == 1.0
+    with pytest.raises(FieldTooLarge, match="memory_budget: "):
+        plan_field_bake(field, voxel_size_m=60.0, memory_budget_bytes=budget, over_budget="refuse", mode="merged")
+    with pytest.raises(ValueError, match="--mode: must be one of per-cloud, merged"):
+        plan_field_bake(field, voxel_size_m=60.0, mode="dense")
 
 
 def test_merged_by_azimuth_groups_lie_in_one_sector_and_a_changed_group_is_a_new_file(tmp_path, field):

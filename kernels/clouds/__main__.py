@@ -194,7 +194,8 @@ def run_field_bake(args) -> int:
     if args.voxel is not None:
         common.number(args.voxel, "--voxel", 0.0, low_open=True)
     plan = plan_field_bake(field, voxel_size_m=args.voxel, camera=camera, pixels_per_voxel=args.pixels_per_voxel,
-                           memory_budget_bytes=int(budget * 2 ** 20), over_budget=args.over_budget)
+                           memory_budget_bytes=int(budget * 2 ** 20), over_budget=args.over_budget,
+                           mode=args.mode)
     if plan.message:
         print(f"note: {plan.message}", file=sys.stderr)
     index = bake_field(field, args.out_dir, plan, mode=args.mode, threads=args.threads, backend=args.backend,

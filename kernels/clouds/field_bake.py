@@ -14,7 +14,8 @@
   (:func:`.bricks.estimate_bytes`: leaves of 2200 B).  Over ``memory_budget_bytes`` the
   bake is refused (``over_budget="refuse"``, :class:`FieldTooLarge` stating the bytes) or
   every voxel is coarsened by powers of √2 until the estimate fits ("coarsen", the
-  default), and the plan says by how much.
+  default), and the plan says by how much.  For ``mode="merged"`` the estimate also holds
+  the merge (:func:`merge_bytes`): each cloud is copied into dense arrays of its box.
 
 :func:`bake_field` then bakes the planned clouds with :func:`.bake.bake_cloud` on a pool of
 ``threads`` workers (one brick thread each, biggest clouds first; the C kernel releases the
@@ -111,6 +112,22 @@ class FieldBakePlan:
     counts: dict = dataclass_field(default_factory=dict)
 
 
+MERGE_ARRAYS = 3
+"""Dense float32 arrays of one cloud's box that :func:`_merge_group` holds at once: the
+cloud's values, the merged grid's values there and their sum."""
+
+
+def merge_bytes(descriptions_and_voxels, grids_bytes):
+    """Upper bound of what the merge adds to the per-cloud bake (bytes): the merged grids,
+    at most the sum of the clouds' grids ``grids_bytes``, plus :data:`MERGE_ARRAYS` dense
+    float32 arrays of the largest cloud box in voxels (``(description, voxel_m)`` pairs)."""
+    largest = 0
+    for description, voxel in descriptions_and_voxels:
+        lo, hi = cloud_box_m(description)
+        largest = max(largest, int(np.prod(np.floor((np.asarray(hi) - np.asarray(lo)) / voxel) + 2)))
+    return int(grids_bytes) + MERGE_ARRAYS * 4 * largest
+
+
 def _grid_bytes(description, voxel):
     noise = description.noise
     margin = noise.warp_amplitude_m if noise.warp_octaves > 0 else 0.0
@@ -120,8 +137,11 @@ def _grid_bytes(description, voxel):
 
 def plan_field_bake(field, *, voxel_size_m: Optional[float] = None, camera: Optional[PinholeCamera] = None,
                     pixels_per_voxel: float = 1.0, memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
-                    over_budget: str = "coarsen") -> FieldBakePlan:
-    """Which clouds to bake at which voxel size (module docstring)."""
+                    over_budget: str = "coarsen", mode: str = "per-cloud") -> FieldBakePlan:
+    """Which clouds to bake at which voxel size (module docstring); ``mode`` is the bake's
+    (:func:`bake_field`): "merged" counts the merge in the memory estimate."""
+    if mode not in MODES:
+        raise ValueError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
     if voxel_size_m is None and camera is None:
         raise ValueError("--voxel: give a voxel size or a camera (automatic voxels need one)")
     if voxel_size_m is not None:
@@ -157,9 +177,13 @@ def plan_field_bake(field, *, voxel_size_m: Optional[float] = None, camera: Opti
 
     def estimate(factor):
         total = 0
+        voxels = []
         for p in baked:
             v = p.voxel_size_m * factor if voxel_size_m is not None else quantized_voxel_m(p.voxel_size_m * factor)
             total += _grid_bytes(p.cloud.description, v)
+            voxels.append((p.cloud.description, v))
+        if mode == "merged":
+            total += merge_bytes(voxels, total)
         return total
 
     requested = estimate(1.0)
