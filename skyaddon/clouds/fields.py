@@ -17,6 +17,9 @@ scene's camera (``kernels.clouds.field_bake``) into Volume objects.
 
 The region is the object's world-space box in x and y (an empty: its display size times its
 scale; a mesh: its vertices); the clouds' altitudes come from their types.
+
+Why one file: generation, the cached bake plan, the bake into Volume objects, the status and
+Make Editable all read the same region object's settings and the same two caches.
 """
 import hashlib
 import json
@@ -222,8 +225,7 @@ def _field_step_rate(scene):
 
 
 _PLANS = {}
-"""Field bake plans by the JSON of what they are made from (the panel asks for one at every
-redraw, to show whether the bake is out of date)."""
+"""Field bake plans by the JSON of their inputs (the panel's status asks at every redraw)."""
 
 
 def _plan(obj, scene, field):
@@ -235,13 +237,10 @@ def _plan(obj, scene, field):
     voxel = None if (settings.voxel_size_auto and camera is not None) else settings.voxel_size_m
     ppv = _field_pixels_per_voxel(scene) if voxel is None else 1.0
     budget = common.memory_limit_bytes()
-    key = json.dumps({"spec": field.spec.to_dict(), "clouds": [c.name for c in field.clouds],
-                      "camera": None if camera is None else [list(map(float, camera.location_m)),
-                                                             list(map(float, camera.forward)),
-                                                             list(map(float, camera.up)),
-                                                             float(camera.horizontal_fov_rad),
-                                                             list(map(int, camera.resolution)), float(camera.far_m)],
-                      "voxel": voxel, "ppv": ppv, "budget": budget}, sort_keys=True)
+    view = None if camera is None else [*map(float, (*camera.location_m, *camera.forward, *camera.up)),
+                                        float(camera.horizontal_fov_rad), *map(int, camera.resolution), camera.far_m]
+    key = json.dumps({"spec": field.spec.to_dict(), "clouds": [c.name for c in field.clouds], "camera": view,
+                      "voxel": voxel, "ppv": ppv, "budget": budget}, sort_keys=True, default=float)
     if key not in _PLANS:
         while len(_PLANS) >= 4:          # a few cameras or fields; never unbounded
             _PLANS.pop(next(iter(_PLANS)))
@@ -302,8 +301,7 @@ def bake_and_apply_fields(context_or_scene, progress=None):
             check_grids_load(data, volume_entry["path"])
             data.render.space = "WORLD"
             data.render.precision = "FULL"
-            # Cycles steps a volume by its step size (0: its voxel size) times the scene's
-            # step rate; a field's clouds step by field_step_rate voxels.
+            # Cycles steps by the step size (0: the voxel) times the scene's step rate.
             voxel = float(volume_entry.get("voxel_size_m") or 0.0)
             data.render.step_size = step_rate * voxel if step_rate != 1.0 and voxel > 0.0 else 0.0
             target.matrix_world = mathutils.Matrix.Identity(4)
