@@ -445,6 +445,8 @@ four point samples). Nothing is fitted to Blender. The Monte Carlo reference
   0–2°), where before the low-sun fix of the tables' sun coordinate (docs/NUMERICS.md) it was
   1.11 at 0–2° and 1.03–1.06 from 20° to 50°. Blender / MC is 0.86 at 0–2° and 0.96–0.99 above
   2°: within 1–4 % of the reference above 2° (ours within 0–3 %), ours the closer in every band.
+  Re-run with tables of 31 view zeniths × 17 azimuths and 6 orders (instead of 25 × 13 and 8),
+  every ratio here moved by ≤ 0.001.
 - Colour: the two differ by up to 0.053 in x and 0.060 in y at the horizon with the sun at
   0°, 0.01–0.024 in the low sky otherwise and ≤ 0.011 in the 80–90° band.
 - What the reference cannot separate: Blender's value comes from its 4-wavelength spectral
