@@ -67,9 +67,22 @@ def test_cumulus_clouds_do_not_overlap_seen_from_below(cumulus):
     assert np.count_nonzero(count > 1) <= 0.002 * np.count_nonzero(count)
 
 
-@pytest.mark.parametrize("species", ["cumulus-humilis", "cumulus-mediocris"])
-def test_cumulus_species_media_and_shapes_are_in_their_sourced_ranges(cumulus, species):
-    _, _, measured = cumulus
+@pytest.fixture(scope="module")
+def congestus(tmp_path_factory):
+    # Sizes above 1.6 km are rare in the cumulus family's l^-1.7 between 0.2 and 2 km (the
+    # benchmark field holds none), so congestus gets its own 20 km field: about 20 clouds.
+    spec = FieldSpec(region_size_m=(20000.0, 20000.0), types=(("cumulus-congestus", 1.0),), coverage=0.25, seed=1)
+    return bake_and_measure(tmp_path_factory, spec, 40.0, "congestus")
+
+
+def test_cumulus_congestus_field_covers_what_was_asked(congestus):
+    _, _, measured = congestus
+    assert abs(measured["coverage"] - 0.25) <= 0.03
+
+
+@pytest.mark.parametrize("species", ["cumulus-humilis", "cumulus-mediocris", "cumulus-congestus"])
+def test_cumulus_species_media_and_shapes_are_in_their_sourced_ranges(request, species):
+    _, _, measured = request.getfixturevalue("congestus" if species == "cumulus-congestus" else "cumulus")
     kind = cloud_types.TYPES[species]
     t = measured["types"][species]
     assert t["clouds"] >= 10
