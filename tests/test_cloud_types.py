@@ -37,9 +37,10 @@ def cumulus(tmp_path_factory):
     return bake_and_measure(tmp_path_factory, spec, 40.0, "cumulus")
 
 
-def test_cumulus_field_has_the_coverage_asked_for(cumulus):
-    field, _, measured = cumulus
-    assert abs(measured["coverage"] - 0.3) <= 0.03
+@pytest.mark.parametrize("fixture, asked", [("cumulus", 0.3), ("congestus", 0.25)])
+def test_cumulus_field_has_the_coverage_asked_for(request, fixture, asked):
+    _, _, measured = request.getfixturevalue(fixture)
+    assert abs(measured["coverage"] - asked) <= 0.03
 
 
 def test_cumulus_field_area_perimeter_dimension_is_lovejoys(cumulus):
@@ -73,11 +74,6 @@ def congestus(tmp_path_factory):
     # benchmark field holds none), so congestus gets its own 20 km field: about 20 clouds.
     spec = FieldSpec(region_size_m=(20000.0, 20000.0), types=(("cumulus-congestus", 1.0),), coverage=0.25, seed=1)
     return bake_and_measure(tmp_path_factory, spec, 40.0, "congestus")
-
-
-def test_cumulus_congestus_field_covers_what_was_asked(congestus):
-    _, _, measured = congestus
-    assert abs(measured["coverage"] - 0.25) <= 0.03
 
 
 @pytest.mark.parametrize("species", ["cumulus-humilis", "cumulus-mediocris", "cumulus-congestus"])

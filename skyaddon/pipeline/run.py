@@ -208,24 +208,18 @@ def build(request, plan):
     if request.sky_texture_width:
         settings.texture_size = "EXPLICIT"
         settings.texture_width = request.sky_texture_width
+    # A cloud's or a field's voxel size and seed (a field's seed: another population, each
+    # cloud's noise included; its voxel size: every cloud of the field at that size).
     for obj in scene.objects:
-        cloud = getattr(obj, "skyaddon_cloud", None)
-        if cloud is None or not cloud.is_cloud:
-            continue
-        if request.voxel_size_m is not None:
-            cloud.voxel_size_m = request.voxel_size_m
-            cloud.voxel_size_auto = False      # an explicit size wins
-        if request.seed is not None:
-            cloud.seed = request.seed
-    for obj in scene.objects:
-        field = getattr(obj, "skyaddon_field", None)
-        if field is None or not field.is_field:
-            continue
-        if request.voxel_size_m is not None:
-            field.voxel_size_m = request.voxel_size_m
-            field.voxel_size_auto = False      # every cloud of the field at that size
-        if request.seed is not None:
-            field.seed = request.seed          # another population, each cloud's noise included
+        for settings, marker in ((getattr(obj, "skyaddon_cloud", None), "is_cloud"),
+                                 (getattr(obj, "skyaddon_field", None), "is_field")):
+            if settings is None or not getattr(settings, marker):
+                continue
+            if request.voxel_size_m is not None:
+                settings.voxel_size_m = request.voxel_size_m
+                settings.voxel_size_auto = False      # an explicit size wins
+            if request.seed is not None:
+                settings.seed = request.seed
     settings.emissive_preview = bool(request.emissive_preview)
     if request.aerial_perspective:
         settings.aerial_perspective = request.aerial_perspective
