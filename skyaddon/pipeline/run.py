@@ -211,15 +211,15 @@ def build(request, plan):
     # A cloud's or a field's voxel size and seed (a field's seed: another population, each
     # cloud's noise included; its voxel size: every cloud of the field at that size).
     for obj in scene.objects:
-        for settings, marker in ((getattr(obj, "skyaddon_cloud", None), "is_cloud"),
-                                 (getattr(obj, "skyaddon_field", None), "is_field")):
-            if settings is None or not getattr(settings, marker):
+        for target, marker in ((getattr(obj, "skyaddon_cloud", None), "is_cloud"),
+                               (getattr(obj, "skyaddon_field", None), "is_field")):
+            if target is None or not getattr(target, marker):
                 continue
             if request.voxel_size_m is not None:
-                settings.voxel_size_m = request.voxel_size_m
-                settings.voxel_size_auto = False      # an explicit size wins
+                target.voxel_size_m = request.voxel_size_m
+                target.voxel_size_auto = False      # an explicit size wins
             if request.seed is not None:
-                settings.seed = request.seed
+                target.seed = request.seed
     settings.emissive_preview = bool(request.emissive_preview)
     if request.aerial_perspective:
         settings.aerial_perspective = request.aerial_perspective
