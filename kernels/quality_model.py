@@ -354,16 +354,22 @@ def load_measured_sky_errors(path=None):
     """Rows of the measured single-scattering table (list of dicts), each with the settings and
     its errors against the single-scattering reference (``[[setting]]``)."""
     path = MEASURED_SKY_ERRORS_PATH if path is None else path
-    rows = _load_table(path).get("setting")
+    rows = _measured_rows(path, "setting", ("wavelengths", "view_steps", "table", "seconds_c", "relative_mean",
+                                            "relative_max", "delta_e_mean", "delta_e_max"))
+    for row in rows:
+        SkySettings(int(row["wavelengths"]), int(row["view_steps"]), row["table"])  # validates
+    return rows
+
+
+def _measured_rows(path, name, required, hint=""):
+    """The ``[[name]]`` rows of the measured-errors file at ``path``, each holding ``required``."""
+    rows = _load_table(path).get(name)
     if not isinstance(rows, list) or not rows:
-        raise ValueError(f"{path}: expected [[setting]] tables")
-    required = ("wavelengths", "view_steps", "table", "seconds_c", "relative_mean", "relative_max",
-                "delta_e_mean", "delta_e_max")
+        raise ValueError(f"{path}: expected [[{name}]] tables{hint}")
     for index, row in enumerate(rows):
         for key in required:
             if key not in row:
-                raise ValueError(f"{path}: setting[{index}] misses '{key}'")
-        SkySettings(int(row["wavelengths"]), int(row["view_steps"]), row["table"])  # validates
+                raise ValueError(f"{path}: {name}[{index}] misses '{key}'")
     return rows
 
 
@@ -372,16 +378,11 @@ def load_measured_multiple_scattering_errors(path=None):
     of each method and order count against the converged accurate solution, relative to
     the total radiance, with its extra bake and table seconds at 32 wavelengths."""
     path = MEASURED_SKY_ERRORS_PATH if path is None else path
-    rows = _load_table(path).get("multiple_scattering")
-    if not isinstance(rows, list) or not rows:
-        raise ValueError(f"{path}: expected [[multiple_scattering]] tables; run "
-                         f"`.venv/bin/python bench/tradeoffs.py --write-model`")
-    required = ("multiple_scattering", "orders", "seconds_c", "seconds_tables", "relative_mean", "relative_max",
-                "delta_e_mean", "delta_e_max")
+    rows = _measured_rows(path, "multiple_scattering",
+                          ("multiple_scattering", "orders", "seconds_c", "seconds_tables", "relative_mean",
+                           "relative_max", "delta_e_mean", "delta_e_max"),
+                          "; run `.venv/bin/python bench/tradeoffs.py --write-model`")
     for index, row in enumerate(rows):
-        for key in required:
-            if key not in row:
-                raise ValueError(f"{path}: multiple_scattering[{index}] misses '{key}'")
         common.choice(row["multiple_scattering"], f"multiple_scattering[{index}].multiple_scattering",
                       MULTIPLE_SCATTERING_METHODS)
     return rows
