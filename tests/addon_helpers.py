@@ -115,6 +115,22 @@ def read_render_result(scene, path):
     return pixels[..., :3]
 
 
+def cloud_pixels(scene, volumes, with_clouds, folder):
+    """(the clear render, its luminance weights, the cloud mask) for a render ``with_clouds``.
+
+    Renders ``scene`` again with ``volumes`` hidden; a pixel is the clouds' when they change
+    its luminance by more than 10 % of the clear sky's (their boxes alone would include open
+    sky).  The volumes stay hidden.
+    """
+    for obj in volumes:
+        obj.hide_render = True
+    bpy.ops.render.render(write_still=False, scene=scene.name)
+    clear = read_render_result(scene, os.path.join(str(folder), "clear.exr"))
+    weights = addon_module("kernels.colour_space").luminance_weights()
+    mask = abs((with_clouds - clear) @ weights) > 0.1 * (clear @ weights)
+    return clear, weights, mask
+
+
 def read_image_file(path):
     """An image file (EXR, PNG) as float32 (H, W, C), read with the OpenImageIO that ships with bpy."""
     import numpy as np

@@ -240,10 +240,9 @@ def test_a_far_field_is_hazed_by_aerial_perspective_through_shared_slices(tmp_pa
     # cloud the slice of its 5° azimuth bin and a material per (medium, slice); the render's
     # cloud pixels lose contrast against the sky; switched off, the plain materials come back
     # and the hazed ones are removed.
-    import importlib
-    from addon_helpers import read_render_result
+    from addon_helpers import cloud_pixels, read_render_result
     from aerial_cards import CAMERA, VIEW_AZIMUTH, card_scene, direction
-    root = enable_addon()
+    enable_addon()
     scene, _grey, cards = card_scene(10.0, 96, 60, 8)
     for _distance, card in cards:
         bpy.data.objects.remove(card)
@@ -270,12 +269,7 @@ def test_a_far_field_is_hazed_by_aerial_perspective_through_shared_slices(tmp_pa
                for m in materials)
     bpy.ops.render.render(write_still=False, scene=scene.name)
     on = read_render_result(scene, str(tmp_path / "on.exr"))
-    for obj in volumes:
-        obj.hide_render = True
-    bpy.ops.render.render(write_still=False, scene=scene.name)
-    clear = read_render_result(scene, str(tmp_path / "clear.exr"))
-    weights = importlib.import_module(root.__name__ + ".kernels.colour_space").luminance_weights()
-    cloud = np.abs((off - clear) @ weights) > 0.1 * (clear @ weights)
+    clear, weights, cloud = cloud_pixels(scene, volumes, off, tmp_path)
     assert cloud.sum() > 20
     # Seen through 14-26 km of air, the clouds lose contrast against the sky behind them
     # (measured with multiple scattering: 0.43 of it).  The contrast is the mean |cloud - sky|

@@ -18,7 +18,7 @@ import pytest
 
 pytestmark = [pytest.mark.blender, pytest.mark.render]
 
-from addon_helpers import addon_module, enable_addon, read_render_result  # noqa: E402
+from addon_helpers import addon_module, cloud_pixels, enable_addon, read_render_result  # noqa: E402
 from aerial_cards import CAMERA, VIEW_AZIMUTH, card_pixels, card_scene, direction, pixel_rays  # noqa: E402
 
 WIDTH, HEIGHT, SAMPLES = 96, 60, 8
@@ -160,12 +160,7 @@ def test_a_cloud_twenty_km_away_is_hazed_and_its_dark_side_is_not_black(tmp_path
     assert images == ({"aerial_cloud_slice", "aerial_phases"} if lookup == "slice" else {"aerial_table", "aerial_phases"})
     bpy.ops.render.render(write_still=False, scene=scene.name)
     on = read_render_result(scene, str(tmp_path / "on.exr"))
-    # The cloud's pixels: those the cloud changes (its box alone would include open sky).
-    proxy_volume.hide_render = True
-    bpy.ops.render.render(write_still=False, scene=scene.name)
-    clear = read_render_result(scene, str(tmp_path / "clear.exr"))
-    weights = importlib.import_module(root.__name__ + ".kernels.colour_space").luminance_weights()
-    cloud = np.abs((off - clear) @ weights) > 0.1 * (clear @ weights)
+    clear, weights, cloud = cloud_pixels(scene, [proxy_volume], off, tmp_path)
     assert cloud.sum() > 20
     aerial = importlib.import_module(root.__name__ + ".kernels.sky.aerial")
     spectra = importlib.import_module(root.__name__ + ".kernels.spectra")
