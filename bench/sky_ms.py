@@ -25,10 +25,11 @@ Sections (each prints a Markdown table and writes bench/out/sky_ms_<section>.jso
     sun), and the candidate's table CPU seconds at those wavelengths (phase matrices included
     the first time a grid is seen).
 ``--speed``
-    The 512×256 bake with multiple scattering off / fast / accurate (tables cached: best of
-    5, wall and CPU s; and cold), the accurate tables of a new atmosphere at 32 wavelengths
-    (phase matrices cached, as for a new atmosphere in the same process, and not, as in a
-    new process), and Blender 5.0's
+    The 512×256 bake with multiple scattering off / fast / accurate (tables cached:
+    ``--repeats`` rounds of the three back to back, wall and CPU s, median and quartiles,
+    and the ratio accurate/off per round; and cold), the accurate tables of a new
+    atmosphere at 32 wavelengths (phase matrices cached, as for a new atmosphere in the
+    same process, and in a new interpreter, nothing cached), and Blender 5.0's
     own Single and Multiple Scattering precompute in the same run (bench/sky.py's
     method), with the machine load.
 
@@ -268,42 +269,99 @@ def blender_precompute():
     return {kind: module.blender_precompute_seconds(kind) for kind in ("SINGLE_SCATTERING", "MULTIPLE_SCATTERING")}
 
 
-def speed():
+def _stats(values):
+    values = np.asarray(values, dtype=float)
+    return {"median": float(np.median(values)), "min": float(values.min()), "max": float(values.max()),
+            "q1": float(np.percentile(values, 25)), "q3": float(np.percentile(values, 75))}
+
+
+NEW_PROCESS_TABLES = """
+import json, os, resource, sys, time
+sys.path.insert(0, {repo!r})
+import numpy as np
+from kernels import atmosphere
+from kernels.sky import multiple_scattering as ms, optical_depth
+from kernels.sky.optics import build_optics
+optics = build_optics(atmosphere.load_preset("earth-clear"), np.linspace(360.0, 830.0, 32))
+lut = optical_depth.column_lut(optics)
+usage = resource.getrusage(resource.RUSAGE_SELF)
+cpu, started = usage.ru_utime + usage.ru_stime, time.perf_counter()
+tables = ms.tables(optics, {settings!r}, lut)
+usage = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({{"wall_s": time.perf_counter() - started, "cpu_s": usage.ru_utime + usage.ru_stime - cpu,
+                  "orders": tables.orders, "load": os.getloadavg()[0]}}))
+"""
+
+
+def new_process_tables(settings="accurate"):
+    """A new atmosphere's tables at 32 wavelengths in a fresh interpreter (nothing cached: the
+    phase matrices, the allocator and the BLAS threads start cold), timed inside it."""
+    import subprocess
+    code = NEW_PROCESS_TABLES.format(repo=REPO, settings=settings)
+    done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def speed(repeats=15, sun_offsets=None):
+    """Warm bakes: per sun, ``repeats`` rounds of off / fast / accurate back to back (the load's
+    drift hits the three alike), each wall and CPU s; the ratio accurate/off per round, its
+    median and spread.  Then a new atmosphere's tables (same process: the phase matrices
+    cached; a new process: nothing cached) and Blender's precompute."""
     model = atmosphere.load_preset("earth-clear")
-    results = {"load_before": load()}
+    methods = ("off", "fast", "accurate")
+    if sun_offsets:
+        accurate = dataclasses.replace(ms.Settings("accurate"), table_size=dataclasses.replace(
+            ms_grid.TableSize(), sun_zenith=int(sun_offsets)))
+    else:
+        accurate = ms.Settings("accurate")
+    chosen = {"off": "off", "fast": "fast", "accurate": accurate}
+    results = {"load_before": load(), "repeats": repeats, "accurate_settings": accurate.as_dict()}
     rows = []
+    print("| sun | method | warm wall s median [q1–q3] | warm CPU s median | accurate/off wall, per round: median "
+          "[q1–q3] (min–max) | CPU | cold s | load |")
     for elevation in (30.0, 3.0, -4.0):
         sun = sky.sun_direction(elevation, 250.0)
-        for method in ("off", "fast", "accurate"):
-            sky.bake_equirect(model, sun, 512, 256, multiple_scattering=method)      # tables into memory
-
-            def bake():
+        for method in methods:
+            sky.bake_equirect(model, sun, 512, 256, multiple_scattering=chosen[method])   # tables into memory
+        wall = {m: [] for m in methods}
+        cpu = {m: [] for m in methods}
+        for _ in range(repeats):
+            for method in methods:
                 optical_depth.clear_lut_cache()
-                return sky.bake_equirect(model, sun, 512, 256, multiple_scattering=method)
-            warm_cpu = []
-            warm, _ = timed(bake, repeats=5, cpu=warm_cpu)
-
+                started, cpu_started = time.perf_counter(), cpu_seconds()
+                sky.bake_equirect(model, sun, 512, 256, multiple_scattering=chosen[method])
+                wall[method].append(time.perf_counter() - started)
+                cpu[method].append(cpu_seconds() - cpu_started)
+        wall_ratio = np.array(wall["accurate"]) / np.array(wall["off"])
+        cpu_ratio = np.array(cpu["accurate"]) / np.array(cpu["off"])
+        for method in methods:
             def cold_bake():
                 ms_cache.clear_memory()
-                return bake()
+                optical_depth.clear_lut_cache()
+                return sky.bake_equirect(model, sun, 512, 256, multiple_scattering=chosen[method])
             cold, _ = timed(cold_bake, repeats=1 if method == "accurate" else 3)
-            rows.append({"sun_elevation_deg": elevation, "method": method, "warm_s": warm, "warm_cpu_s": warm_cpu[0],
-                         "cold_s": cold, "load": load()[0]})
-            print(f"| {elevation:g}° | {method} | {warm:.3f} | {warm_cpu[0]:.3f} | {cold:.3f} | {load()[0]:.1f} |",
-                  flush=True)
+            row = {"sun_elevation_deg": elevation, "method": method, "warm_wall_s": _stats(wall[method]),
+                   "warm_cpu_s": _stats(cpu[method]), "cold_s": cold, "load": load()[0]}
+            if method == "accurate":
+                row["ratio_wall"], row["ratio_cpu"] = _stats(wall_ratio), _stats(cpu_ratio)
+            rows.append(row)
+            w, c = row["warm_wall_s"], row["warm_cpu_s"]
+            ratio = (f"{np.median(wall_ratio):.2f}× [{np.percentile(wall_ratio, 25):.2f}–"
+                     f"{np.percentile(wall_ratio, 75):.2f}] ({wall_ratio.min():.2f}–{wall_ratio.max():.2f}) | "
+                     f"{np.median(cpu_ratio):.2f}× [{np.percentile(cpu_ratio, 25):.2f}–"
+                     f"{np.percentile(cpu_ratio, 75):.2f}]") if method == "accurate" else "— | —"
+            print(f"| {elevation:g}° | {method} | {w['median']:.3f} [{w['q1']:.3f}–{w['q3']:.3f}] | "
+                  f"{c['median']:.3f} | {ratio} | {cold:.3f} | {load()[0]:.1f} |", flush=True)
     optics = build_optics(model, np.linspace(360.0, 830.0, 32))
     lut = optical_depth.column_lut(optics)
-    from kernels.sky import ms_accurate
-    for name, fresh in (("accurate_tables_32wl", False), ("accurate_tables_32wl_new_process", True)):
-        # A new atmosphere with the same phase functions in the same process reuses the phase
-        # matrices (they depend on the phases and the grid only); a new process computes them too.
-        ms_cache.clear_memory()
-        if fresh:
-            ms_accurate._PHASE_CACHE.clear()
-        started, cpu = time.perf_counter(), cpu_seconds()
-        tables = ms.tables(optics, "accurate", lut)
-        results[name] = {"wall_s": time.perf_counter() - started, "cpu_s": cpu_seconds() - cpu,
-                         "orders": tables.orders, "load": load()[0]}
+    # A new atmosphere with the same phase functions in the same process reuses the phase
+    # matrices (they depend on the phases and the grid only); a new process starts cold.
+    ms_cache.clear_memory()
+    started, cpu = time.perf_counter(), cpu_seconds()
+    tables = ms.tables(optics, accurate, lut)
+    results["accurate_tables_32wl"] = {"wall_s": time.perf_counter() - started, "cpu_s": cpu_seconds() - cpu,
+                                       "orders": tables.orders, "load": load()[0]}
+    results["accurate_tables_32wl_new_process"] = new_process_tables(accurate.as_dict())
     ms_cache.clear_memory()
     started = time.perf_counter()
     ms.tables(optics, "fast", lut)
@@ -325,10 +383,13 @@ def main():
     parser.add_argument("--quick", action="store_true", help="--accuracy on 4 wavelengths, fewer directions and a "
                                                               "cheaper reference")
     parser.add_argument("--paths", type=int, default=200000, help="MC paths per direction and wavelength")
+    parser.add_argument("--repeats", type=int, default=15, help="--speed: warm rounds per sun")
+    parser.add_argument("--sun-offsets", type=int, default=None,
+                        help="--speed: the accurate tables with this many sun-offset nodes (default: the default)")
     args = parser.parse_args()
     header()
     os.makedirs(OUT, exist_ok=True)
-    for name, enabled, function in (("speed", args.speed, speed),
+    for name, enabled, function in (("speed", args.speed, lambda: speed(args.repeats, args.sun_offsets)),
                                     ("accuracy", args.accuracy, lambda: accuracy(args.quick)),
                                     ("convergence", args.convergence, lambda: convergence(args.paths)),
                                     ("grid", args.grid is not None, lambda: grid(args.grid or [""]))):

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kernels import atmosphere, colour_space, limits, sky
+from kernels import atmosphere, colour_space, common, limits, sky
 from kernels.sky import (geometry, ms_accurate, ms_cache, ms_fast, ms_grid, multiple_scattering as ms, native,
                          optical_depth, table)
 from kernels.sky.optics import build_optics
@@ -155,6 +155,78 @@ def test_tables_are_checked_finite_once_and_kept_read_only():
     declared = dataclasses.replace(source, tables=bad, tables_finite=True)     # writable: not believed
     with pytest.raises(ValueError, match="tables: must be finite"):
         ms.ms_native.transport_c(optics, *rays, declared, 8)
+
+
+def _dense_phase_matrices(grid, phases, n=ms_accurate.PHASE_SUBSAMPLES):
+    """The phase matrices by their definition, entry by entry: the phase function averaged over
+    each incident cell (n × n sub-points in μ and φ, both ±φ halves of the folded azimuth),
+    rows scaled to sum to 1 (S, n_r, n_θ·n_φ, n_q·n_φ)."""
+    frac = (np.arange(n) + 0.5) / n
+    mu_out = np.cos(grid.view_zenith_rad)[:, None]
+    sin_out = np.sqrt(1.0 - mu_out ** 2)
+    half = 0.5 * np.pi / (grid.size.azimuth - 1)
+    phi_lo = np.maximum(grid.azimuth_rad - half, 0.0)
+    phi_hi = np.minimum(grid.azimuth_rad + half, np.pi)
+    phi_sub = phi_lo[:, None] + (phi_hi - phi_lo)[:, None] * frac[None, :]
+    phi_width = ((phi_hi - phi_lo) / n)[:, None]
+    out = []
+    for phase in phases:
+        per_radius = []
+        for edges in grid.quad_edges:
+            mu_sub = edges[:-1, None] + np.diff(edges)[:, None] * frac[None, :]
+            sin_sub = np.sqrt(1.0 - mu_sub ** 2)
+            total = 0.0
+            for sign in (1.0, -1.0):
+                cos_theta = (mu_out[:, :, None, None, None, None] * mu_sub[None, None, :, :, None, None]
+                             + sin_out[:, :, None, None, None, None] * sin_sub[None, None, :, :, None, None]
+                             * np.cos(grid.azimuth_rad[None, :, None, None, None, None]
+                                      - sign * phi_sub[None, None, None, None, :, :]))
+                total = total + phase(np.clip(cos_theta, -1.0, 1.0))
+            weighted = total * (np.diff(edges) / n)[None, None, :, None, None, None] * phi_width[None, None, None, None]
+            matrix = weighted.sum(axis=(3, 5)).reshape(mu_out.size * grid.size.azimuth, -1)
+            per_radius.append(matrix / matrix.sum(axis=1, keepdims=True))
+        out.append(per_radius)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("azimuth", [5, 9])
+def test_phase_product_per_azimuthal_mode_is_the_dense_product(azimuth):
+    """The tables' angular integral C = P·L done per azimuthal Fourier mode (the matrices are
+    circulant in φ − φ′) equals the dense product with the cell-averaged phase matrices, its
+    column sums give C's sums over directions, and a uniform field scatters into itself
+    (the rows sum to 1: energy is conserved)."""
+    optics = build_optics(atmosphere.load_preset("earth-hazy"), WAVELENGTHS)
+    size = dataclasses.replace(SMALL, azimuth=azimuth)
+    grid = ms_grid.make_grid(optics.planet_radius_m, optics.top_radius_m, size)
+    dense = _dense_phase_matrices(grid, optics.phases)
+    operator = ms_accurate.phase_operator(grid, optics.phases)
+    n_r, n_q = size.altitudes, grid.quad_mu.shape[1]
+    field = np.random.default_rng(5).random((n_r * n_q, size.sun_zenith, azimuth, WAVELENGTHS.size))
+    scale = np.random.default_rng(6).uniform(0.5, 2.0, (n_r, size.sun_zenith))
+    scaled = (field.reshape(n_r, n_q, size.sun_zenith, azimuth, -1) * scale[:, None, :, None, None])
+    expected = np.matmul(dense, scaled.transpose(0, 1, 3, 2, 4).reshape(n_r, n_q * azimuth, -1)[None])
+    expected = expected.reshape(dense.shape[0], n_r, size.view_zenith, azimuth, size.sun_zenith, -1)
+    result = ms_accurate.convolve(grid, operator, field, scale)
+    assert np.max(np.abs(result - expected)) <= 1e-13 * expected.max()
+    sums = ms_accurate.column_sums(grid, operator, field)
+    assert np.allclose(sums, ms_accurate.convolve(grid, operator, field).sum(axis=(0, 2, 3)), rtol=1e-12, atol=0)
+    uniform = ms_accurate.convolve(grid, operator, np.ones_like(field))
+    assert np.allclose(uniform, 1.0, rtol=1e-13, atol=0)
+
+
+def test_small_pages_restores_numpy_advice():
+    setter = common._madvise_hugepage_setter()
+    if setter is None:
+        pytest.skip("this NumPy has no huge-page advice")
+    before = setter(True)
+    try:
+        with common.small_pages():
+            with common.small_pages():
+                assert setter(False) is False          # off inside (nested too)
+            assert setter(False) is False
+        assert setter(True) is True                    # back on after the last one left
+    finally:
+        setter(before)
 
 
 def test_cache_key_follows_every_input():

@@ -26,7 +26,10 @@ halves), from a sub-grid of ``PHASE_SUBSAMPLES``² points, then each row scaled 
 so that scattering conserves energy exactly whatever the resolution (the renormalised
 discrete-ordinates phase matrix, e.g. Wiscombe 1977 §2).  The cell average keeps the
 energy of a forward peak (aerosol g ≈ 0.8) that falls between nodes.  The matrices depend
-only on the phases and the grid, not on wavelengths, and are cached.
+only on the phases and the grid, not on wavelengths, and are cached.  They depend on the
+azimuths only through φ − φ′, so the product is done per azimuthal Fourier mode
+(:class:`PhaseOperator`): 10 CPU s of dense products per 32-wavelength table became 2
+(docs/BENCHMARKS.md).
 """
 import collections
 import dataclasses
@@ -74,42 +77,100 @@ class AccurateTables:
         return self.scattering_ms * np.exp(self.log_scale)[None, :, None, None, :, None]
 
 
-def phase_matrices(grid, phases, subsamples=PHASE_SUBSAMPLES):
-    """(S, n_r, n_θ·n_φ, n_q·n_φ) cell-averaged, row-normalised phase matrices (cached)."""
+@dataclasses.dataclass(frozen=True)
+class PhaseOperator:
+    """The phase matrices of one grid in azimuthal Fourier form (:func:`phase_operator`).
+
+    Unfolded onto the full circle, the azimuth nodes are N = 2(n_φ − 1) uniform points and
+    a matrix entry depends on the azimuths only through φ − φ′: the product with a field is
+    a circular convolution in azimuth, diagonal in the discrete Fourier basis (the
+    azimuthal-mode decomposition of the discrete-ordinates method, Chandrasekhar 1960 §48;
+    Stamnes et al. 1988 §2).  The field and the kernel are even in φ, so the transform is
+    real: a cosine sum over the n_φ modes m (a DCT-I).  The two end cells (φ′ = 0 and π) are
+    half cells, averaged over their own sub-samples, and enter through a kernel of their own.
+    """
+
+    modes: np.ndarray          # (n_r, n_φ, S, n_θ, 2·n_q): per mode m [interior cells' K̂ | end cells' K̂]
+    row_scale: np.ndarray      # (S, n_r, n_θ, n_φ): 1 / row sum of the cell-averaged matrix
+    column_sums: np.ndarray    # (S, n_r, n_q, n_φ): Σ over rows (θ, φ) of the row-normalised matrix
+    forward: np.ndarray        # (2·n_φ, n_φ): field nodes j -> [interior modes; end modes]
+    inverse: np.ndarray        # (n_φ, n_φ): modes m -> azimuth nodes l
+
+
+def _azimuth_transforms(count):
+    """The real DFT of an even function on N = 2(count − 1) circle nodes from its values at
+    the ``count`` nodes of [0, π]: f̂[m] = Σ_j c_j f[j] cos(π j m/(count − 1)) with c_j = 1 at
+    the ends and 2 between, split into (interior, end) node parts, and its inverse
+    f[l] = Σ_m c_m f̂[m] cos(π l m/(count − 1)) / N."""
+    n = int(count) - 1
+    cosine = np.cos(np.pi * np.outer(np.arange(count), np.arange(count)) / n)
+    cosine[:, -1] = (-1.0) ** np.arange(count)                                      # cos(π m), exactly
+    cosine[-1, :] = cosine[:, -1]
+    interior = 2.0 * cosine
+    interior[:, [0, -1]] = 0.0
+    end = np.zeros_like(cosine)
+    end[:, [0, -1]] = cosine[:, [0, -1]]
+    weights = np.full(count, 2.0)
+    weights[[0, -1]] = 1.0
+    return interior, end, cosine * weights[None, :] / (2.0 * n)
+
+
+def phase_operator(grid, phases, subsamples=PHASE_SUBSAMPLES):
+    """The cell-averaged, row-normalised phase matrices of ``grid`` as a :class:`PhaseOperator` (cached).
+
+    The kernel K(θ, q, Δφ) is the phase function averaged over the incident cell q (its
+    ``subsamples`` μ sub-points) and over an azimuth cell centred Δφ from the outgoing
+    direction: for the interior cells a full cell of ``subsamples`` points, for the end cells
+    (φ′ = 0, π) their two halves ±φ, ``subsamples`` points each.  K is even in Δφ, so it is
+    evaluated at the n_φ differences 0, π/(n_φ − 1), ..., π only.
+    """
     key = (grid.planet_radius_m, grid.top_radius_m, grid.size, tuple(phases), int(subsamples))
     with _PHASE_LOCK:
         if key in _PHASE_CACHE:
             _PHASE_CACHE.move_to_end(key)
             return _PHASE_CACHE[key]
     n = int(subsamples)
+    n_phi, n_theta, n_q = grid.size.azimuth, grid.size.view_zenith, grid.quad_mu.shape[1]
     frac = (np.arange(n) + 0.5) / n
-    mu_out = np.cos(grid.view_zenith_rad)[:, None]
+    mu_out = np.cos(grid.view_zenith_rad)
     sin_out = np.sqrt(np.maximum(0.0, 1.0 - mu_out ** 2))
-    phi_out = grid.azimuth_rad[None, :]
-    half = 0.5 * np.pi / (grid.size.azimuth - 1)
-    phi_lo = np.maximum(grid.azimuth_rad - half, 0.0)
-    phi_hi = np.minimum(grid.azimuth_rad + half, np.pi)
-    phi_sub = phi_lo[:, None] + (phi_hi - phi_lo)[:, None] * frac[None, :]          # (n_φ, n)
-    phi_width = ((phi_hi - phi_lo) / n)[:, None]
-    out = np.empty((len(phases), grid.size.altitudes, mu_out.size * phi_out.size,
-                    grid.quad_mu.shape[1] * grid.size.azimuth))
+    half = 0.5 * np.pi / (n_phi - 1)
+    difference = np.arange(n_phi) * (2.0 * half)                                   # Δφ = φ_l − φ′ node
+    # Sub-sample offsets from the cell's node and their widths: interior cells [−half, half],
+    # end cells the two halves [0, half] and [−half, 0].
+    cells = ((-half + 2.0 * half * frac, 2.0 * half / n), (np.concatenate([half * frac, -half * frac]), half / n))
+    cos_difference = [np.cos(difference[:, None] - offsets[None, :]) for offsets, _ in cells]   # (n_φ, sub)
+    interior, end, inverse = _azimuth_transforms(n_phi)
+    full = interior + end
+    modes = np.empty((grid.size.altitudes, n_phi, len(phases), n_theta, 2 * n_q))
+    row_scale = np.empty((len(phases), grid.size.altitudes, n_theta, n_phi))
+    column_sums = np.empty((len(phases), grid.size.altitudes, n_q, n_phi))
+    # Dense matrix entry (l, l′) from the kernel's folded index: interior columns
+    # K(l − l′) + K(l + l′), end columns K_end(l − l′) (indices mod N folded onto [0, n_φ − 1]).
+    nodes = np.arange(n_phi)
+    period = 2 * (n_phi - 1)
+    fold = lambda k: np.minimum(k % period, period - k % period)                    # noqa: E731
+    minus, plus = fold(nodes[:, None] - nodes[None, :]), fold(nodes[:, None] + nodes[None, :])
     for i in range(grid.size.altitudes):
         edges = grid.quad_edges[i]
         mu_sub = edges[:-1, None] + np.diff(edges)[:, None] * frac[None, :]         # (n_q, n)
-        mu_width = (np.diff(edges) / n)[:, None]
+        mu_width = np.diff(edges) / n
         sin_sub = np.sqrt(np.maximum(0.0, 1.0 - mu_sub ** 2))
-        # cos Θ for out (θ, φ) × in (q, sub μ) × (l', sub φ) × (±φ)
-        base = mu_out[:, :, None, None, None, None] * mu_sub[None, None, :, :, None, None]
-        cross = sin_out[:, :, None, None, None, None] * sin_sub[None, None, :, :, None, None]
+        base = mu_out[:, None, None, None, None] * mu_sub[None, :, :, None, None]   # (θ, q, μ sub, Δφ, φ sub)
+        cross = sin_out[:, None, None, None, None] * sin_sub[None, :, :, None, None]
+        cos_theta = [np.clip(base + cross * c[None, None, None], -1.0, 1.0) for c in cos_difference]
         for s, phase in enumerate(phases):
-            total = 0.0
-            for sign in (1.0, -1.0):
-                delta = phi_out[:, :, None, None, None, None] - sign * phi_sub[None, None, None, None, :, :]
-                cos_theta = np.clip(base + cross * np.cos(delta), -1.0, 1.0)
-                total = total + phase(cos_theta)
-            weighted = total * mu_width[None, None, :, :, None, None] * phi_width[None, None, None, None, :, :]
-            matrix = weighted.sum(axis=(3, 5)).reshape(mu_out.size * phi_out.size, -1)
-            out[s, i] = matrix / matrix.sum(axis=1, keepdims=True)
+            # K (θ, q, Δφ) of the interior and the end cells
+            kernels = [np.einsum("tqbkp,q->tqk", phase(c), mu_width) * width for c, (_, width) in zip(cos_theta, cells)]
+            k_int, k_end = kernels
+            modes[i, :, s] = np.concatenate([k_int @ full.T, k_end @ full.T], axis=1).transpose(2, 0, 1)
+            dense = np.empty((n_theta, n_q, n_phi, n_phi))                           # (θ, q, l, l′)
+            dense[..., 1:-1] = k_int[:, :, minus[:, 1:-1]] + k_int[:, :, plus[:, 1:-1]]
+            dense[..., [0, -1]] = k_end[:, :, minus[:, [0, -1]]]
+            rows = dense.sum(axis=(1, 3))                                             # (θ, l)
+            row_scale[s, i] = 1.0 / rows
+            column_sums[s, i] = np.einsum("tqlj,tl->qj", dense, row_scale[s, i])
+    out = PhaseOperator(modes, row_scale, column_sums, np.concatenate([interior, end]), inverse)
     with _PHASE_LOCK:
         _PHASE_CACHE[key] = out
         while len(_PHASE_CACHE) > 4:
@@ -136,13 +197,43 @@ def ground_irradiance(grid, radiance):
     return np.einsum("q,qsfw,f->sw", weights, ground, grid.azimuth_weights)
 
 
-def convolve(grid, matrices, radiance):
-    """C (S, n_r, n_θ, n_φ, n_s, W) = phase matrix · L per radius."""
+def column_sums(grid, operator, radiance):
+    """Σ over species, directions (θ, φ) of C = phase matrix · L, per radius, sun node and
+    wavelength (n_r, n_s, W), from the matrices' column sums (no table made)."""
+    n_r, n_q = grid.size.altitudes, grid.quad_mu.shape[1]
+    field = radiance.reshape((n_r, n_q) + radiance.shape[1:])                      # (r, q, s, φ, W)
+    return np.einsum("rqj,rqsjw->rsw", operator.column_sums.sum(axis=0), field, optimize=True)
+
+
+def scale_of(sums, operator):
+    """The tables' scale g (n_r, n_s) of :func:`kernels.sky.ms_grid.normalise` (the mean over
+    species, θ, φ and wavelengths, floored at 1e-300) from :func:`column_sums`."""
+    species, _, n_theta, n_phi = operator.row_scale.shape
+    return np.maximum(sums.sum(axis=2) / (species * n_theta * n_phi * sums.shape[2]), 1e-300)
+
+
+def convolve(grid, operator, radiance, column_scale=None):
+    """C (S, n_r, n_θ, n_φ, n_s, W) = phase matrix · L per radius, per azimuthal mode
+    (:class:`PhaseOperator`); ``column_scale`` (n_r, n_s) multiplies L first (C is linear in L)."""
     n_r, n_q = grid.size.altitudes, grid.quad_mu.shape[1]
     _, n_s, n_phi, w = radiance.shape
-    field = radiance.reshape(n_r, n_q, n_s, n_phi, w).transpose(0, 1, 3, 2, 4).reshape(n_r, n_q * n_phi, n_s * w)
-    result = np.matmul(matrices, field[None])                            # (S, n_r, n_θ·n_φ, n_s·W)
-    return result.reshape(matrices.shape[0], n_r, grid.size.view_zenith, n_phi, n_s, w)
+    _, _, species, n_theta, _ = operator.modes.shape
+    # Few large products (the small ones pay the BLAS threads' start-up each).
+    field = np.empty((n_phi, n_r, n_q, n_s, w))                                     # (φ′, r, q, s, W)
+    source = radiance.reshape(n_r, n_q, n_s, n_phi, w).transpose(3, 0, 1, 2, 4)
+    if column_scale is None:
+        field[...] = source
+    else:
+        np.multiply(source, column_scale[None, :, None, :, None], out=field)
+    spectrum = operator.forward @ field.reshape(n_phi, -1)                          # ([int|end] m, r, q, X)
+    spectrum = spectrum.reshape(2, n_phi, n_r, n_q, n_s * w).transpose(2, 1, 0, 3, 4)
+    spectrum = np.ascontiguousarray(spectrum).reshape(n_r, n_phi, 2 * n_q, n_s * w)  # (r, m, [int|end] q, X)
+    per_mode = np.matmul(operator.modes.reshape(n_r, n_phi, species * n_theta, 2 * n_q), spectrum)
+    per_azimuth = np.matmul(operator.inverse, per_mode.reshape(n_r, n_phi, -1))     # (r, l, S·θ·X)
+    per_azimuth = per_azimuth.reshape(n_r, n_phi, species, n_theta, n_s, w).transpose(2, 0, 3, 1, 4, 5)
+    out = np.empty((species, n_r, n_theta, n_phi, n_s, w))
+    np.multiply(per_azimuth, operator.row_scale[..., None, None], out=out)
+    return out
 
 
 def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_MAX_ORDER,
@@ -151,6 +242,11 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
 
     ``transport`` is :func:`kernels.sky.ms_transport.transport_numpy` or the C equivalent
     (same signature); ``progress(order)`` is called after each order.
+
+    C is linear in L, so the sum of the orders is one product with the sum of the fields,
+    C_ms = P·(L⁽¹⁾ + … + L⁽ᴺ⁻¹⁾ + tail), and each order's norms and scale come from the
+    matrices' column sums: only the orders the next transport reads are made as tables,
+    already normalised (the product with L scaled by 1/g).
     """
     if int(max_order) < 2:
         raise ValueError(f"max_order: must be >= 2, got {max_order}")
@@ -158,26 +254,22 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
         raise ValueError(f"tolerance: must be >= 0, got {tolerance}")
     grid = ms_grid.make_grid(optics.planet_radius_m, optics.top_radius_m, size)
     albedo = ms_transport.ground_albedo_spectrum(optics)
-    matrices = phase_matrices(grid, optics.phases)
+    operator = phase_operator(grid, optics.phases)
     ray_r, ray_mu, hits, ray_mu_s, cos_phi = grid_rays(grid)
     sun = ms_transport.Source("sun", ground_albedo=albedo, lut=lut, phases=optics.phases)
     radiance = transport(optics, ray_r, ray_mu, hits, ray_mu_s, cos_phi, sun, size.steps)
+    field_total = radiance.copy()                                       # Σ L⁽ⁿ⁾, n < the last order
     previous_ground = ground_irradiance(grid, radiance)
     ground_total = previous_ground.copy()
     ground_norms = [np.abs(previous_ground).sum(axis=0)]
-    total = None
     order_norms = []
     previous_node_norm = None
     total_node_norm = 0.0
     order = 1
     while True:
-        order += 1
-        scattering = convolve(grid, matrices, radiance)                  # C⁽ⁿ⁾, n = order
-        if total is None:
-            total = scattering.copy()
-        else:
-            total += scattering
-        node_norm = _node_norms(scattering)                              # C ≥ 0: norms add up
+        order += 1                                                       # C⁽ⁿ⁾ = P·L⁽ⁿ⁻¹⁾, n = order
+        sums = column_sums(grid, operator, radiance)                    # (r, s, W); C ≥ 0: L1 norms
+        node_norm = sums.sum(axis=0)
         total_node_norm = total_node_norm + node_norm
         order_norms.append(node_norm.sum(axis=0))
         if progress is not None:
@@ -186,11 +278,13 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
         if order >= int(max_order) or added < float(tolerance):
             break
         previous_node_norm = node_norm
-        normalised, log_scale = ms_grid.normalise(scattering)
-        source = ms_transport.Source("table", ground_albedo=albedo, tables=normalised, table_log_scale=log_scale,
+        scale = scale_of(sums, operator)
+        normalised = convolve(grid, operator, radiance, 1.0 / scale)
+        source = ms_transport.Source("table", ground_albedo=albedo, tables=normalised, table_log_scale=np.log(scale),
                                      grid=grid, ground_nodes_rad=grid.sun_zenith_rad[0],
                                      ground_irradiance=previous_ground)
         radiance = transport(optics, ray_r, ray_mu, hits, ray_mu_s, cos_phi, source, size.steps)
+        field_total += radiance
         before = previous_ground
         previous_ground = ground_irradiance(grid, radiance)
         ground_total += previous_ground
@@ -200,17 +294,13 @@ def compute(optics, lut, transport, size=ms_grid.TableSize(), max_order=DEFAULT_
         # operator's leading eigenmode, so the orders not computed sum to C⁽ᴺ⁾·q/(1 − q),
         # q = ‖C⁽ᴺ⁾‖/‖C⁽ᴺ⁻¹⁾‖ per sun-zenith node and wavelength (the 1/(1 − f) series of
         # Hillaire 2020 eq. 9, with the ratio measured instead of modelled).
-        total += scattering * _tail_factor(node_norm, previous_node_norm)
+        field_total += radiance * _tail_factor(node_norm, previous_node_norm)[None, :, None, :]
         if len(ground_norms) > 1:
             ground_total += previous_ground * _tail_factor(np.abs(previous_ground), np.abs(before))
-    normalised, log_scale = ms_grid.normalise(total)
-    return AccurateTables(grid, optics.wavelengths_nm.copy(), normalised, log_scale, ground_total,
+    scale = scale_of(column_sums(grid, operator, field_total), operator)
+    normalised = convolve(grid, operator, field_total, 1.0 / scale)
+    return AccurateTables(grid, optics.wavelengths_nm.copy(), normalised, np.log(scale), ground_total,
                           np.array(order_norms), np.array(ground_norms), order)
-
-
-def _node_norms(tables):
-    """L1 norm (n_s, W) of C tables (S, n_r, n_θ, n_φ, n_s, W) per sun-zenith node and wavelength."""
-    return np.abs(tables).sum(axis=(0, 1, 2, 3))
 
 
 def _tail_factor(norm, previous_norm, limit=MAX_TAIL_RATIO):

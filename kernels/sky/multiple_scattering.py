@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .. import limits
+from .. import common, limits
 from . import geometry, ms_accurate, ms_cache, ms_fast, ms_grid, ms_native, ms_transport
 
 METHODS = ("off", "fast", "accurate")
@@ -181,12 +181,13 @@ def tables(optics, settings, lut, *, backend="auto", cache_dir=None, progress=No
     result = _from_arrays(settings, optics, arrays) if arrays is not None else None
     if result is None:
         estimate(optics, settings, used).check(time_limit_s=time_limit_s, memory_limit_bytes=memory_limit_bytes)
-        if settings.method == "accurate":
-            report = (lambda order: progress(f"multiple scattering: order {order}")) if progress else None
-            result = ms_accurate.compute(optics, lut, transport, settings.table_size, settings.max_order,
-                                         settings.tolerance, settings.tail, report)
-        else:
-            result = ms_fast.compute(optics, lut, transport, settings.fast_size)
+        with common.small_pages():         # tens of MB of temporaries per order (common.small_pages)
+            if settings.method == "accurate":
+                report = (lambda order: progress(f"multiple scattering: order {order}")) if progress else None
+                result = ms_accurate.compute(optics, lut, transport, settings.table_size, settings.max_order,
+                                             settings.tolerance, settings.tail, report)
+            else:
+                result = ms_fast.compute(optics, lut, transport, settings.fast_size)
         COMPUTED.append(key)
         if cache_dir:
             ms_cache.write(cache_dir, key, _to_arrays(result))

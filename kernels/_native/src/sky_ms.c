@@ -97,7 +97,44 @@ typedef struct {
     int n_h, n_m;
     const double *ground_nodes, *ground; /* (n_g), (n_g, W) log of the ground irradiance */
     int n_g;
+    int use_slice; /* MODE_TABLE: interpolate each step's (altitude, view zenith) slice once (see march_ray) */
 } Context;
+
+/* The (altitude, view zenith) part of the table lookup at a march sample: the same for all
+ * of the sample's combos (ms_grid.locate). */
+typedef struct {
+    int ir, kv;
+    double wr, wv, horizon;
+} SampleNodes;
+
+static void sample_nodes(const Context *c, double r, double mu, SampleNodes *n)
+{
+    double thickness = c->top - c->planet;
+    double altitude = clamp(r - c->planet, 0.0, thickness);
+    n->ir = locate_uniform(sqrt(altitude / thickness), c->n_r, &n->wr);
+    n->horizon = 0.5 * PI + acos(clamp(c->planet / (r > c->planet ? r : c->planet), -1.0, 1.0));
+    n->kv = locate_nodes(acos(clamp(mu, -1.0, 1.0)), c->view_nodes, c->n_v, &n->wv);
+}
+
+/* slice (Sc, n_a, n_s, W) = the bilinear (altitude, view zenith) interpolation of the tables at
+ * one sample: each (species, altitude, view zenith) block (n_a, n_s, W) is contiguous. */
+static void table_slice(const Context *c, const SampleNodes *n, const double *rho, double *slice)
+{
+    size_t block = (size_t)c->n_a * c->n_s * c->W, stride_v = block, stride_r = stride_v * c->n_v;
+    size_t stride_species = stride_r * c->n_r;
+    double w[4] = {(1.0 - n->wr) * (1.0 - n->wv), (1.0 - n->wr) * n->wv, n->wr * (1.0 - n->wv), n->wr * n->wv};
+    for (int s = 0; s < c->Sc; s++) {
+        if (!(rho[c->species[s]] > 0.0)) {
+            continue;
+        }
+        const double *base = c->tables + (size_t)s * stride_species + (size_t)n->ir * stride_r + (size_t)n->kv * stride_v;
+        const double *b00 = base, *b01 = base + stride_v, *b10 = base + stride_r, *b11 = b10 + stride_v;
+        double *target = slice + (size_t)s * block;
+        for (size_t k = 0; k < block; k++) {
+            target[k] = (w[0] * b00[k] + w[1] * b01[k]) + (w[2] * b10[k] + w[3] * b11[k]);
+        }
+    }
+}
 
 /* G = (albedo/pi) E(mu_s) at the ground, log-linear in sun zenith (ms_transport.ground_lookup). */
 static void ground_radiance(const Context *c, double mu_s, double *out)
@@ -112,7 +149,8 @@ static void ground_radiance(const Context *c, double mu_s, double *out)
 
 /* Add weight[w] * J(sample)[w] to acc for one combo; rho (K) at the sample, scratch (2W). */
 static void add_source(const Context *c, double r, double mu, double mu_s, double nu, const double *rho,
-                       const double *phase, const double *weight, double *acc, double *scratch)
+                       const double *phase, const double *weight, double *acc, double *scratch,
+                       const SampleNodes *nodes, const double *slice)
 {
     int W = c->W;
     if (c->mode == MODE_UNIT) {
@@ -172,14 +210,32 @@ static void add_source(const Context *c, double r, double mu, double mu_s, doubl
         return;
     }
     /* MODE_TABLE: 4D multilinear lookup of C_s, ms_grid.locate / interpolate */
-    double thickness = c->top - c->planet;
-    double altitude = clamp(r - c->planet, 0.0, thickness);
-    double wr, ws, wv, wa;
-    int ir = locate_uniform(sqrt(altitude / thickness), c->n_r, &wr);
-    double horizon = 0.5 * PI + acos(clamp(c->planet / (r > c->planet ? r : c->planet), -1.0, 1.0));
-    int js = locate_nodes(acos(clamp(mu_s, -1.0, 1.0)) - horizon, c->sun_nodes, c->n_s, &ws);
-    int kv = locate_nodes(acos(clamp(mu, -1.0, 1.0)), c->view_nodes, c->n_v, &wv);
+    double wr = nodes->wr, ws, wv = nodes->wv, wa;
+    int ir = nodes->ir, kv = nodes->kv;
+    int js = locate_nodes(acos(clamp(mu_s, -1.0, 1.0)) - nodes->horizon, c->sun_nodes, c->n_s, &ws);
     int la = locate_uniform(acos(cos_azimuth(mu, mu_s, nu)) / PI, c->n_a, &wa);
+    const double *ls = c->log_scale + (size_t)ir * c->n_s + js;
+    double scale = exp((1 - wr) * ((1 - ws) * ls[0] + ws * ls[1]) + wr * ((1 - ws) * ls[c->n_s] + ws * ls[c->n_s + 1]));
+    if (slice != NULL) {
+        /* the remaining bilinear (azimuth, sun offset) lookup in the sample's slice */
+        size_t block = (size_t)c->n_a * c->n_s * W;
+        const double *p00 = slice + ((size_t)la * c->n_s + js) * W, *p01 = p00 + W;
+        const double *p10 = p00 + (size_t)c->n_s * W, *p11 = p10 + W;
+        double w00 = (1.0 - ws) * (1.0 - wa), w01 = ws * (1.0 - wa), w10 = (1.0 - ws) * wa, w11 = ws * wa;
+        for (int s = 0; s < c->Sc; s++) {
+            double density = rho[c->species[s]];
+            if (!(density > 0.0)) {
+                continue;
+            }
+            const double *beta = c->scattering + (size_t)s * W;
+            size_t o = (size_t)s * block;
+            for (int k = 0; k < W; k++) {
+                double value = (w00 * p00[o + k] + w01 * p01[o + k]) + (w10 * p10[o + k] + w11 * p11[o + k]);
+                acc[k] += weight[k] * (density * beta[k]) * value * scale;
+            }
+        }
+        return;
+    }
     size_t stride_s = (size_t)W, stride_a = stride_s * c->n_s, stride_v = stride_a * c->n_a;
     size_t stride_r = stride_v * c->n_v, stride_species = stride_r * c->n_r;
     double corner_w[16];
@@ -201,8 +257,6 @@ static void add_source(const Context *c, double r, double mu, double mu_s, doubl
             }
         }
     }
-    const double *ls = c->log_scale + (size_t)ir * c->n_s + js;
-    double scale = exp((1 - wr) * ((1 - ws) * ls[0] + ws * ls[1]) + wr * ((1 - ws) * ls[c->n_s] + ws * ls[c->n_s + 1]));
     double *value = scratch;
     for (int s = 0; s < c->Sc; s++) {
         double density = rho[c->species[s]];
@@ -232,7 +286,7 @@ static void add_source(const Context *c, double r, double mu, double mu_s, doubl
 
 /* One ray: out (S, F, W) for its combos. work: 4W + 3W scratch, plus S*F nu values, S*F*Sc phases. */
 static void march_ray(const Context *c, double r0, double mu0, int hits, const double *mu_s0, const double *cos_phi0,
-                      int steps, double *out, double *work, double *nu, double *phase)
+                      int steps, double *out, double *work, double *nu, double *phase, double *slice)
 {
     int W = c->W, S = c->S, F = c->F;
     double planet = c->planet, top = c->top;
@@ -300,12 +354,19 @@ static void march_ray(const Context *c, double r0, double mu0, int hits, const d
             weight[k] = transmittance[k] * segment;
         }
         double mu = clamp((r0 * mu0 + t) / r, -1.0, 1.0);
+        SampleNodes nodes = {0, 0, 0.0, 0.0, 0.0};
+        if (c->mode == MODE_TABLE) {
+            sample_nodes(c, r, mu, &nodes);
+            if (c->use_slice) {
+                table_slice(c, &nodes, rho, slice);
+            }
+        }
         for (int s = 0; s < S; s++) {
             for (int f = 0; f < F; f++) {
                 double value = nu[s * F + f];
                 double mu_s = clamp((r0 * mu_s0[s] + t * value) / r, -1.0, 1.0);
                 add_source(c, r, mu, mu_s, value, rho, phase + ((size_t)s * F + f) * c->Sc, weight,
-                           out + ((size_t)s * F + f) * W, scratch);
+                           out + ((size_t)s * F + f) * W, scratch, &nodes, c->use_slice ? slice : NULL);
             }
         }
         for (int k = 0; k < W; k++) {
@@ -483,7 +544,13 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     c.ground = (const double *)PyArray_DATA(ground_a);
     c.n_g = (int)PyArray_DIM(ground_nodes_a, 0);
     size_t combos = (size_t)c.S * c.F;
-    double *work = (double *)malloc(sizeof(double) * ((size_t)c.W * 7 + combos * (1 + (size_t)(c.Sc > 0 ? c.Sc : 1))));
+    /* A step's slice costs 4 multiply-adds per (azimuth, sun node) and saves 12 per combo
+     * (16 corners -> 4): worth it when the combos cover a third of the slice or more (the
+     * accurate tables' orders: every node; a view gather has a few azimuths of one sun). */
+    size_t slice_size = mode == MODE_TABLE ? (size_t)c.Sc * c.n_a * c.n_s * c.W : 0;
+    c.use_slice = mode == MODE_TABLE && 3 * combos >= (size_t)c.n_a * c.n_s;
+    double *work = (double *)malloc(sizeof(double) * ((size_t)c.W * 7 + combos * (1 + (size_t)(c.Sc > 0 ? c.Sc : 1))
+                                                      + (c.use_slice ? slice_size : 0)));
     if (work == NULL) {
         return PyErr_NoMemory();
     }
@@ -494,9 +561,10 @@ static PyObject *ms_transport(PyObject *self, PyObject *args)
     Py_BEGIN_ALLOW_THREADS
     double *nu = work + (size_t)c.W * 7;
     double *phase = nu + combos;
+    double *slice = phase + combos * (size_t)(c.Sc > 0 ? c.Sc : 1);
     for (Py_ssize_t n = begin; n < N; n += stride) {   /* Py_ssize_t: begin + stride may pass INT_MAX */
         march_ray(&c, ray_r[n], ray_mu[n], hits[n] != 0, mu_s + (size_t)n * c.S, cos_phi + (size_t)n * c.F, steps,
-                  out + (size_t)n * combos * c.W, work, nu, phase);
+                  out + (size_t)n * combos * c.W, work, nu, phase, slice);
     }
     Py_END_ALLOW_THREADS
     free(work);
