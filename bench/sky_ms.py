@@ -18,7 +18,7 @@ Sections (each prints a Markdown table and writes bench/out/sky_ms_<section>.jso
     (``azimuth=17``, ``orders=6``, ``gsky=96,gground=16,gcols=32`` for the gather's table,
     ``gsteps=32``, any other ms_grid.TableSize field), in the bake of the default scene's
     three situations (the ``[meta.sky]`` of kernels/data/measured_sky_errors.toml; 12
-    wavelengths, 32 view steps, the fine table) against a finer reference (20×40×37×33
+    wavelengths, 32 view steps, the fine table) against a finer reference (20×96×37×33
     tables, 12 + 12 Gauss nodes, 24 steps, 12 orders, gathered on 192 + 32 × 64 rays with
     48 steps; its tables cached in bench/out/ms-cache): median and worst relative luminance
     error at 600 error directions, where the worst pixel lies (view zenith, azimuth from the
@@ -150,13 +150,14 @@ def convergence(paths):
     return rows
 
 
-QUICK_CONVERGED = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 33, 12, 24), max_order=12,
+QUICK_CONVERGED = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 96, 37, 33, 12, 24), max_order=12,
                               tolerance=0.0, gather_steps=48)
 
 
 def accuracy(quick=False):
     """``quick``: 4 wavelengths, 100 + 20 directions, and the reference of bench/tradeoffs_ms.py
-    (20×40×37×33 tables, 12 + 12 Gauss nodes, 24 steps, 12 orders + tail, 48 gather steps)."""
+    (20×96×37×33 tables, 12 + 12 Gauss nodes, 24 steps, 12 orders + tail, 48 gather steps: twice
+    the default's sun offsets and azimuths)."""
     global WAVELENGTHS
     reference_settings = CONVERGED
     if quick:
@@ -184,7 +185,7 @@ def accuracy(quick=False):
 
 
 GRID_WAVELENGTHS = np.linspace(360.0, 830.0, 12)
-GRID_REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 33, 12, 24), max_order=12,
+GRID_REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 96, 37, 33, 12, 24), max_order=12,
                              tolerance=0.0, gather_steps=48, gather_table=((192, 32), 64))
 SIZE_FIELDS = ("altitudes", "sun_zenith", "view_zenith", "azimuth", "quadrature", "steps")
 

@@ -37,7 +37,7 @@ import threading
 
 import numpy as np
 
-from . import ms_grid, ms_transport
+from . import ms_grid, ms_transport, native
 
 PHASE_SUBSAMPLES = 3
 DEFAULT_MAX_ORDER = 6    # + the geometric tail: within 0.04 % of 8 orders, 4 are 0.4–0.8 % off (docs/TRADEOFFS.md)
@@ -218,21 +218,29 @@ def convolve(grid, operator, radiance, column_scale=None):
     n_r, n_q = grid.size.altitudes, grid.quad_mu.shape[1]
     _, n_s, n_phi, w = radiance.shape
     _, _, species, n_theta, _ = operator.modes.shape
-    # Few large products (the small ones pay the BLAS threads' start-up each).
-    field = np.empty((n_phi, n_r, n_q, n_s, w))                                     # (φ′, r, q, s, W)
-    source = radiance.reshape(n_r, n_q, n_s, n_phi, w).transpose(3, 0, 1, 2, 4)
-    if column_scale is None:
-        field[...] = source
-    else:
-        np.multiply(source, column_scale[None, :, None, :, None], out=field)
-    spectrum = operator.forward @ field.reshape(n_phi, -1)                          # ([int|end] m, r, q, X)
-    spectrum = spectrum.reshape(2, n_phi, n_r, n_q, n_s * w).transpose(2, 1, 0, 3, 4)
-    spectrum = np.ascontiguousarray(spectrum).reshape(n_r, n_phi, 2 * n_q, n_s * w)  # (r, m, [int|end] q, X)
-    per_mode = np.matmul(operator.modes.reshape(n_r, n_phi, species * n_theta, 2 * n_q), spectrum)
-    per_azimuth = np.matmul(operator.inverse, per_mode.reshape(n_r, n_phi, -1))     # (r, l, S·θ·X)
-    per_azimuth = per_azimuth.reshape(n_r, n_phi, species, n_theta, n_s, w).transpose(2, 0, 3, 1, 4, 5)
+    by_radius = radiance.reshape(n_r, n_q, n_s, n_phi, w)
     out = np.empty((species, n_r, n_theta, n_phi, n_s, w))
-    np.multiply(per_azimuth, operator.row_scale[..., None, None], out=out)
+
+    def part(begin, stride):
+        # The radii begin, begin + stride, ...: few large products (the small ones pay the BLAS
+        # threads' start-up each); NumPy releases the GIL in each, so the parts run in parallel.
+        radii = slice(begin, None, stride)
+        count = len(range(begin, n_r, stride))
+        field = np.empty((n_phi, count, n_q, n_s, w))                                 # (φ′, r, q, s, W)
+        source = by_radius[radii].transpose(3, 0, 1, 2, 4)
+        if column_scale is None:
+            field[...] = source
+        else:
+            np.multiply(source, column_scale[None, radii, None, :, None], out=field)
+        spectrum = operator.forward @ field.reshape(n_phi, -1)                        # ([int|end] m, r, q, X)
+        spectrum = spectrum.reshape(2, n_phi, count, n_q, n_s * w).transpose(2, 1, 0, 3, 4)
+        spectrum = np.ascontiguousarray(spectrum).reshape(count, n_phi, 2 * n_q, n_s * w)  # (r, m, [int|end] q, X)
+        per_mode = np.matmul(operator.modes[radii].reshape(count, n_phi, species * n_theta, 2 * n_q), spectrum)
+        per_azimuth = np.matmul(operator.inverse, per_mode.reshape(count, n_phi, -1))  # (r, l, S·θ·X)
+        per_azimuth = per_azimuth.reshape(count, n_phi, species, n_theta, n_s, w).transpose(2, 0, 3, 1, 4, 5)
+        np.multiply(per_azimuth, operator.row_scale[:, radii, :, :, None, None], out=out[:, radii])
+
+    native._run_split(part, n_r)
     return out
 
 

@@ -19,7 +19,9 @@ Our own grid (not Bruneton's texture layout):
   ground, 100° at 100 km).  Sunlight reaching a point grazes the ground at u = 0, so the
   steep fall of the radiance field into the Earth's shadow sits at the same u at every
   altitude; the u nodes on [SUN_OFFSET_MIN_DEG, SUN_OFFSET_MAX_DEG] crowd on that fall and
-  on the shadow behind it (:data:`SUN_OFFSET_BUMPS`; measured in docs/NUMERICS.md);
+  on the shadow behind it (:data:`SUN_OFFSET_BUMPS`; measured in docs/NUMERICS.md): 48 by
+  default (28 left the low sky of a −4° twilight 3.6 % off and the low suns' skies 0.5–1 %
+  darker than the Monte Carlo reference; 48: 1.5 %, within its noise);
 * view-zenith nodes θ_k = π/2 + (π/2)·sign(s)|s|^p, s uniform on [−1, 1], p =
   :data:`VIEW_CROWDING` (1, uniform: crowding them at the horizon, p = 2, changed the
   sunset sky's worst pixel by < 0.5 %, docs/NUMERICS.md); 31 by default (25 left a −4°
@@ -68,7 +70,7 @@ class TableSize:
     """Sizes of the accurate multiple-scattering tables and of their quadratures."""
 
     altitudes: int = 16       # altitude nodes
-    sun_zenith: int = 28      # sun nodes (in u = θ_s − θ_h(r))
+    sun_zenith: int = 48      # sun nodes (in u = θ_s − θ_h(r)); 28 left a −4° twilight 3.6 % off (docs/NUMERICS.md)
     view_zenith: int = 31     # θ nodes of the C tables
     azimuth: int = 17         # φ nodes on [0, π]
     quadrature: int = 10      # Gauss nodes on each side of the horizon (incident directions)

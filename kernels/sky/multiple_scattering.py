@@ -37,8 +37,10 @@ DEFAULT_GATHER_STEPS = 16            # per monotone piece of a view ray
 # about a quarter of the day-time table's rays (measured in docs/NUMERICS.md).  Its columns
 # are the accurate tables' own azimuth nodes (None: ``table_size.azimuth`` of them), on whose
 # kinks the linear lookup bends: 16 columns over 17 nodes left a 3° sunset's horizon 2.4 %
-# off, 17 columns 1.9 % (33: the same; bench/sky_ms.py --grid).
-DEFAULT_GATHER_ROWS = (48, 8)
+# off, 17 columns 1.9 % (33: the same; bench/sky_ms.py --grid).  Rows: 32 + 6 move the
+# worst pixel by ≤ 0.1 % against 48 + 8 (1.81 / 0.92 / 1.57 % against 1.79 / 0.87 / 1.47 % at
+# sunset / midday / twilight) for two thirds of the gather's march.
+DEFAULT_GATHER_ROWS = (32, 6)
 DEFAULT_GATHER_TABLE = None
 # Seconds per term (a ray × combo × step × corner × species × wavelength multiply-add of the
 # table march), measured with bench/sky_ms.py --speed on the 2-core machine.
