@@ -218,7 +218,7 @@ def only_multiple_scattering(args):
         print("wrote", DOC_PATH)
 
 
-MULTIPLE_SCATTERING_REFERENCE = ("accurate tables 20x40x37x33, 12 Gauss nodes a side, 24 steps a piece, 12 orders + tail, "
+MULTIPLE_SCATTERING_REFERENCE = ("accurate tables 20x96x37x33, 12 Gauss nodes a side, 24 steps a piece, 12 orders + tail, "
                                  "gather 192+32 x 64 rays x 48 steps; rows: the same bake (32 wavelengths, 32 steps, "
                                  "fine table) with each method")
 

@@ -20,16 +20,16 @@ REPO = os.path.dirname(BENCH_DIR)
 if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
-from kernels import quality_model, sky  # noqa: E402
+from kernels import common, quality_model, sky  # noqa: E402
 from kernels.sky import ms_cache, ms_grid, multiple_scattering as ms, optical_depth  # noqa: E402
 from kernels.sky.optics import build_optics  # noqa: E402
 from tradeoffs_report import Section, Table, _fmt, _pareto_axes, _save_figure  # noqa: E402
 
 BASE = dict(wavelengths=32, view_steps=32, table="fine")
-# The converged accurate solution of this section: 20 altitudes x 40 sun offsets x 37 view zeniths
-# x 33 azimuths (twice the default's resolution in azimuth), 12 Gauss nodes a side, 24 steps a piece, 12 orders plus the geometric tail,
+# The converged accurate solution of this section: 20 altitudes x 96 sun offsets x 37 view zeniths
+# x 33 azimuths (twice the default's sun offsets and azimuths), 12 Gauss nodes a side, 24 steps a piece, 12 orders plus the geometric tail,
 # gathered on 192+32 x 64 rays with 48 steps a piece.  It costs a few minutes at 32 wavelengths.
-REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 40, 37, 33, 12, 24), max_order=12,
+REFERENCE = ms.Settings("accurate", table_size=ms_grid.TableSize(20, 96, 37, 33, 12, 24), max_order=12,
                         tolerance=0.0, gather_steps=48, gather_table=((192, 32), 64))
 CANDIDATES = [("off", 8), ("fast", 8)] + [("accurate", n) for n in (2, 3, 4, 6, 8, 12)]
 
@@ -55,8 +55,11 @@ def ms_section(args, context):
     references = {}
     for situation in situations:
         rows, cols = quality_model.reference_pixels(pixel_count, situation.sun_dir)
+        # Its tables at 32 wavelengths are estimated above the bakes' default 4 GiB: half the
+        # machine's memory instead (common.memory_limit_bytes).
         _, image = _bake(model, situation.sun_dir, dict(arguments, multiple_scattering=REFERENCE,
-                                                        time_limit_s=float("inf")))
+                                                        time_limit_s=float("inf"),
+                                                        memory_limit_bytes=common.memory_limit_bytes()))
         reference = image[rows, cols].astype(float)
         references[situation.name] = (rows, cols, reference, quality_model.display_exposure(reference))
     print(f"multiple-scattering references: {time.perf_counter() - started:.1f} s")
@@ -94,7 +97,7 @@ def ms_section(args, context):
     section.results["model_rows"] = model_rows
     names = [s.name for s in situations]
     section.tables.append(Table(
-        "Multiple scattering against the converged accurate solution (tables 20×40×37×33, 12 Gauss nodes "
+        "Multiple scattering against the converged accurate solution (tables 20×96×37×33, 12 Gauss nodes "
         "a side, 24 steps a piece, 12 orders + tail; gather on 192+32 × 64 rays, 48 steps), all bakes with 32 "
         "wavelengths, 32 steps and the fine table, so only the multiple-scattering part differs; errors "
         "relative to the total radiance, worst situation; extra s: bake time over 'off', tables in memory; "

@@ -248,7 +248,7 @@ def _relative_luminance_error(image, reference):
     return float(np.max(np.abs(y - y_ref) / np.maximum(y_ref, floor)))
 
 
-@pytest.mark.parametrize("tolerance", [0.07, 0.1])    # the smallest reachable is ≈ 5.4 % (docs/TRADEOFFS.md)
+@pytest.mark.parametrize("tolerance", [0.05, 0.1])    # the smallest reachable is ≈ 4.3 % (docs/TRADEOFFS.md)
 def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolerance):
     sky_world = addon["sky_world"]
     scene = _camera_scene(48, 30)
@@ -267,14 +267,15 @@ def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolera
     assert result["parameters"]["table_zenith"] == choice["table_zenith"]
     assert result["inputs"]["multiple_scattering"] == {"method": choice["multiple_scattering"],
                                                        "orders": choice["orders"]}
-    # Never dearer than the converged defaults (32 wavelengths × 32 steps, accurate, its default orders),
-    # cheaper when loose ...
+    # Never dearer than the converged defaults (32 wavelengths × 32 steps, accurate, its default orders)
+    # where they meet the budget, cheaper when loose ...
     combined = scene_needs.combined_rows(quality_model.load_measured_sky_errors(),
                                          quality_model.load_measured_multiple_scattering_errors())
     default = next(r for r in combined if (r["wavelengths"], r["view_steps"], r["table"], r["multiple_scattering"],
                                            r["orders"]) == (32, 32, "default", "accurate",
                                                             quality_model.DEFAULT_ORDERS))
-    assert choice["seconds"] <= default["seconds_c"]
+    if default["relative_max"] <= tolerance / 2:        # (at 5 % the defaults' 8 % is over the budget)
+        assert choice["seconds"] <= default["seconds_c"]
     if tolerance >= 0.1:
         assert choice["seconds"] < default["seconds_c"]
     # ... and within the tolerance of the converged sky.

@@ -43,6 +43,7 @@ PHASE_SUBSAMPLES = 3
 DEFAULT_MAX_ORDER = 6    # + the geometric tail: within 0.04 % of 8 orders, 4 are 0.4–0.8 % off (docs/TRADEOFFS.md)
 DEFAULT_TOLERANCE = 1e-3
 MAX_TAIL_RATIO = 0.9
+CONVOLVE_GROUP = 4          # radii per group of convolve's products (its temporaries' size)
 
 _PHASE_CACHE = collections.OrderedDict()
 _PHASE_LOCK = threading.Lock()
@@ -221,11 +222,10 @@ def convolve(grid, operator, radiance, column_scale=None):
     by_radius = radiance.reshape(n_r, n_q, n_s, n_phi, w)
     out = np.empty((species, n_r, n_theta, n_phi, n_s, w))
 
-    def part(begin, stride):
-        # The radii begin, begin + stride, ...: few large products (the small ones pay the BLAS
-        # threads' start-up each); NumPy releases the GIL in each, so the parts run in parallel.
-        radii = slice(begin, None, stride)
-        count = len(range(begin, n_r, stride))
+    def group(radii):
+        # Few large products (the small ones pay the BLAS threads' start-up each); NumPy
+        # releases the GIL in each, so the threads' groups run in parallel.
+        count = len(range(n_r)[radii])
         field = np.empty((n_phi, count, n_q, n_s, w))                                 # (φ′, r, q, s, W)
         source = by_radius[radii].transpose(3, 0, 1, 2, 4)
         if column_scale is None:
@@ -239,6 +239,13 @@ def convolve(grid, operator, radiance, column_scale=None):
         per_azimuth = np.matmul(operator.inverse, per_mode.reshape(count, n_phi, -1))  # (r, l, S·θ·X)
         per_azimuth = per_azimuth.reshape(count, n_phi, species, n_theta, n_s, w).transpose(2, 0, 3, 1, 4, 5)
         np.multiply(per_azimuth, operator.row_scale[:, radii, :, :, None, None], out=out[:, radii])
+
+    def part(begin, stride):
+        # The radii begin, begin + stride, ... in groups of CONVOLVE_GROUP: the temporaries
+        # (about four tables' worth per radius) stay a fraction of the tables.
+        mine = range(begin, n_r, stride)
+        for k in range(0, len(mine), CONVOLVE_GROUP):
+            group(slice(mine[k], mine[min(k + CONVOLVE_GROUP, len(mine)) - 1] + 1, stride))
 
     native._run_split(part, n_r)
     return out
