@@ -16,20 +16,17 @@ validators of single values.
 * :func:`jsonable` — plain JSON types from dataclasses, NumPy values, tuples and paths.
 * :func:`physical_memory_bytes`, :func:`memory_limit_bytes` — the budget that bakes and
   renders are checked against before they start.
-* :func:`small_pages` — NumPy arrays allocated inside it get ordinary memory pages, not
-  transparent huge pages (for kernels that make many short-lived arrays of tens of MB).
 * :func:`number`, :func:`integer`, :func:`boolean`, :func:`string`, :func:`choice`,
   :func:`vector`, :func:`number_list`, :func:`table`, :func:`tables` — validate one value; a bad one raises ``ValueError`` reading
   ``<field>: <reason>``.  Booleans are never numbers and numbers never booleans
   (``"yes"`` and ``1`` are not ``true``); NaN is always refused; an integer must be
   integral (``3.0`` is accepted as 3, ``2.5`` is not).
 
-This module imports only the standard library (NumPy only inside :func:`small_pages`):
-everything (kernels, the Blender side, bench and tests) may import it.
+This module imports only the standard library: everything (kernels, the Blender side,
+bench and tests) may import it.
 """
 import contextlib
 import dataclasses
-import importlib
 import json
 import math
 import numbers
@@ -37,7 +34,6 @@ import os
 import re
 import secrets
 import stat
-import threading
 
 KERNELS_DIR = os.path.dirname(os.path.abspath(__file__))
 ROOT_DIR = os.path.dirname(KERNELS_DIR)
@@ -232,51 +228,6 @@ def memory_limit_bytes(fraction=MEMORY_FRACTION):
 
 
 # --- validators ------------------------------------------------------------------------------
-
-_PAGES_LOCK = threading.Lock()
-_pages_state = {"depth": 0, "previous": None}
-
-
-def _madvise_hugepage_setter():
-    """NumPy's switch of its transparent-huge-page advice (None where it has none)."""
-    for name in ("numpy._core.multiarray", "numpy.core.multiarray"):
-        try:
-            module = importlib.import_module(name)
-        except ImportError:
-            continue
-        setter = getattr(module, "_set_madvise_hugepage", None)
-        if setter is not None:
-            return setter
-    return None
-
-
-@contextlib.contextmanager
-def small_pages():
-    """Inside, NumPy does not advise the kernel to back new arrays with transparent huge pages.
-
-    On Linux NumPy asks for huge pages for every array of 4 MiB or more; the kernel then
-    zeroes (and may first compact) 2 MiB per first touch.  For a kernel that makes many
-    short-lived arrays of tens of MB that is most of its time on the 2-core machine of
-    docs/BENCHMARKS.md (the accurate multiple-scattering tables: 11.7 of 17 CPU s, against
-    2.3 s with ordinary pages).  Process-wide while any caller is inside (nested and
-    concurrent uses are counted); the previous setting comes back when the last one leaves.
-    """
-    setter = _madvise_hugepage_setter()
-    if setter is None:
-        yield
-        return
-    with _PAGES_LOCK:
-        if _pages_state["depth"] == 0:
-            _pages_state["previous"] = setter(False)
-        _pages_state["depth"] += 1
-    try:
-        yield
-    finally:
-        with _PAGES_LOCK:
-            _pages_state["depth"] -= 1
-            if _pages_state["depth"] == 0:
-                setter(bool(_pages_state["previous"]))
-
 
 def _fail(field, reason):
     raise ValueError(f"{field}: {reason}")

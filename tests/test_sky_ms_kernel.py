@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kernels import atmosphere, colour_space, common, limits, sky
+from kernels import atmosphere, colour_space, limits, pages, sky
 from kernels.sky import (geometry, ms_accurate, ms_cache, ms_fast, ms_grid, multiple_scattering as ms, native,
                          optical_depth, table)
 from kernels.sky.optics import build_optics
@@ -215,13 +215,13 @@ def test_phase_product_per_azimuthal_mode_is_the_dense_product(azimuth):
 
 
 def test_small_pages_restores_numpy_advice():
-    setter = common._madvise_hugepage_setter()
+    setter = pages._madvise_hugepage_setter()
     if setter is None:
         pytest.skip("this NumPy has no huge-page advice")
     before = setter(True)
     try:
-        with common.small_pages():
-            with common.small_pages():
+        with pages.small_pages():
+            with pages.small_pages():
                 assert setter(False) is False          # off inside (nested too)
             assert setter(False) is False
         assert setter(True) is True                    # back on after the last one left

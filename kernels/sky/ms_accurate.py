@@ -28,7 +28,8 @@ discrete-ordinates phase matrix, e.g. Wiscombe 1977 §2).  The cell average keep
 energy of a forward peak (aerosol g ≈ 0.8) that falls between nodes.  The matrices depend
 only on the phases and the grid, not on wavelengths, and are cached.  They depend on the
 azimuths only through φ − φ′, so the product is done per azimuthal Fourier mode
-(:class:`PhaseOperator`): 10 CPU s of dense products per 32-wavelength table became 2
+(:class:`PhaseOperator`): 5 CPU s of dense products per 32-wavelength table (28 sun offsets)
+became ≈ 2
 (docs/BENCHMARKS.md).
 """
 import collections

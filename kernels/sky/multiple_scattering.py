@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .. import common, limits
+from .. import limits, pages
 from . import geometry, ms_accurate, ms_cache, ms_fast, ms_grid, ms_native, ms_transport
 
 METHODS = ("off", "fast", "accurate")
@@ -183,7 +183,7 @@ def tables(optics, settings, lut, *, backend="auto", cache_dir=None, progress=No
     result = _from_arrays(settings, optics, arrays) if arrays is not None else None
     if result is None:
         estimate(optics, settings, used).check(time_limit_s=time_limit_s, memory_limit_bytes=memory_limit_bytes)
-        with common.small_pages():         # tens of MB of temporaries per order (common.small_pages)
+        with pages.small_pages():          # tens of MB of temporaries per order (kernels.pages)
             if settings.method == "accurate":
                 report = (lambda order: progress(f"multiple scattering: order {order}")) if progress else None
                 result = ms_accurate.compute(optics, lut, transport, settings.table_size, settings.max_order,
