@@ -103,6 +103,59 @@ def _coefficients_only(bpy):
             tree.links.new(shader, output.inputs["Volume"])
 
 
+def _lighting_scatter_absorption(bpy, own_lookup=False):
+    """The hazed field materials' lighting branch (every ray but camera rays) as Volume Scatter
+    + Volume Absorption instead of one Volume Coefficients closure; camera rays unchanged.
+    ``own_lookup``: the lighting branch reads the grid through an Attribute node of its own."""
+    materials = _addon("skyaddon.clouds.materials")
+    cloud_kernel = _addon("kernels.clouds")
+    for material in bpy.data.materials:
+        if material.get("skyaddon_role") != materials.MATERIAL_ROLE or not material.get("skyaddon_medium"):
+            continue
+        tree = material.node_tree
+        mix = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeMixShader"), None)
+        if mix is None:
+            continue
+        medium = cloud_kernel.CloudMedium(**json.loads(material["skyaddon_medium"]))
+        if own_lookup:
+            node = tree.nodes.new("ShaderNodeAttribute")
+            node.attribute_type = "GEOMETRY"
+            node.attribute_name = materials.DENSITY_GRID
+            density = node.outputs["Fac"]
+        else:
+            density = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeAttribute").outputs["Fac"]
+        plain = materials._cloud_shader(tree, density, medium, material.get("skyaddon_phase", "MIE"), False,
+                                        (0, 0, 0), 0.0)
+        tree.links.new(plain, mix.inputs[1])
+
+
+def _lighting_transparent(bpy):
+    """Check of the two branches: every ray but camera rays sees no cloud."""
+    for material in bpy.data.materials:
+        tree = material.node_tree
+        mix = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeMixShader"), None) if tree else None
+        if mix is not None and material.get("skyaddon_medium"):
+            absorb = tree.nodes.new("ShaderNodeVolumeAbsorption")
+            absorb.inputs["Density"].default_value = 0.0
+            tree.links.new(absorb.outputs[0], mix.inputs[1])
+
+
+def _world_sampling(method):
+    def change(bpy):
+        """The world's light sampling (NONE: the sky reached only by scattered rays; unbiased)."""
+        bpy.context.scene.world.cycles.sampling_method = method
+    return change
+
+
+def _volume_sampling(method):
+    def change(bpy):
+        """The field materials' volume sampling method (DISTANCE, EQUIANGULAR, MULTIPLE_IMPORTANCE)."""
+        for material in bpy.data.materials:
+            if material.get("skyaddon_medium"):
+                material.cycles.volume_sampling = method
+    return change
+
+
 def _hg(bpy):
     """The field's materials with a Henyey-Greenstein lobe instead of Cycles' Mie fit."""
     for material in bpy.data.materials:
@@ -157,7 +210,21 @@ def _field_step(voxels):
 
 VARIANTS = {
     "field-step-2": _field_step(2.0),
+    "field-step-3": _field_step(3.0),
     "field-step-4": _field_step(4.0),
+    "field-step-1": _field_step(1.0),
+    "lighting-scatter-absorption": _lighting_scatter_absorption,
+    "lighting-transparent": _lighting_transparent,
+    "lighting-scatter-absorption-own-lookup": lambda bpy: _lighting_scatter_absorption(bpy, own_lookup=True),
+    "transparent-bounces-16": _set("cycles.transparent_max_bounces", 16),
+    "samples-8": _set("cycles.samples", 8),
+    "world-sampling-none": _world_sampling("NONE"),
+    "volume-sampling-distance": _volume_sampling("DISTANCE"),
+    "samples-10": _set("cycles.samples", 10),
+    "samples-12": _set("cycles.samples", 12),
+    "samples-64": _set("cycles.samples", 64),
+    "adaptive-threshold-0.1": _set("cycles.adaptive_threshold", 0.1),
+    "adaptive-threshold-0.2": _set("cycles.adaptive_threshold", 0.2),
     "aerial-setup-slices": _aerial_setup_slices,
     "aerial-setup": _aerial_setup,
     "baseline": lambda bpy: None,

@@ -220,7 +220,7 @@ def _field_pixels_per_voxel(scene):
 
 def _field_step_rate(scene):
     """A field volume's ray-marching step in voxels for the scene's quality level (``[clouds]
-    field_step_rate`` of its preset: 4 at preview, docs/BENCHMARKS.md "Cloud fields")."""
+    field_step_rate`` of its preset: 2 at preview, docs/BENCHMARKS.md "Cloud fields")."""
     return quality.load_quality(scene.skyaddon.quality).field_step_rate
 
 
