@@ -4,12 +4,13 @@
 
 Renders the box of tests/cloud_box.py with 0 volume bounces once per layout and seed and prints,
 per layout, the render's CPU seconds (``getrusage``), the frame sums of opacity and radiance and
-their offsets from the integral.  Layouts: ``scatter+absorption`` (the plain cloud material),
+their offsets from the integral.  Layouts: ``plain`` (the plain cloud material: Volume Scatter +
+Volume Absorption with the Mie phase, a Principled Volume with HG),
 ``coefficients`` (one Volume Coefficients closure, as in both branches of a hazed material),
-``principled`` (Principled Volume, HG only: an independent node of the same medium) and
-``mix4`` (a Mix Shader on Is Camera Ray of Scatter + Absorption and Scatter + Absorption +
-Emission: four volume closure nodes, over Cycles' static closure estimate of 64, so it warns
-"Maximum number of closures exceeded: 128 > 64"; the same medium as scatter+absorption).
+``principled`` (a Principled Volume built here, HG only) and ``mix4`` (a Mix Shader on Is
+Camera Ray of the plain material and Scatter + Absorption + Emission: three or four volume
+closure nodes, over Cycles' static closure estimate of 64, so it warns "Maximum number of
+closures exceeded"; the same medium as ``plain``).
 """
 import argparse
 import math
@@ -29,7 +30,7 @@ import numpy as np  # noqa: E402
 import cloud_box  # noqa: E402
 from addon_helpers import addon_module, enable_addon, reset_scene  # noqa: E402
 
-LAYOUTS = ("scatter+absorption", "coefficients", "principled", "mix4")
+LAYOUTS = ("plain", "coefficients", "principled", "mix4")
 
 
 def _material(box, layout, phase, medium):
@@ -41,7 +42,7 @@ def _material(box, layout, phase, medium):
     grid.attribute_type = "GEOMETRY"
     grid.attribute_name = materials.DENSITY_GRID
     density = grid.outputs["Fac"]
-    if layout == "scatter+absorption":
+    if layout == "plain":
         shader = materials._cloud_shader(tree, density, medium, phase, False, (0, 0, 0), 0.0)
     elif layout == "coefficients":
         shader = materials._coefficients_shader(tree, density, medium, phase, False, (0, 0, 0), 0.0, None, None)

@@ -1,13 +1,14 @@
 """The cloud materials' two closure layouts against the single-scattering integral.
 
-A cloud is built either as Volume Scatter + Volume Absorption (the plain material,
-skyaddon/clouds/materials.py ``_cloud_shader``) or as one Volume Coefficients closure (both
-branches of an aerial-perspective material, ``_coefficients_shader``).  Rendered with 0 volume
+A cloud is built either as the plain material (skyaddon/clouds/materials.py ``_cloud_shader``:
+Volume Scatter + Volume Absorption with Cycles' Mie phase, a Principled Volume with an HG one)
+or as one Volume Coefficients closure (both branches of an aerial-perspective material,
+``_coefficients_shader``).  Rendered with 0 volume
 bounces, a box of cloud in a black world lit by one sun is single scattering, whose radiance and
 opacity tests/cloud_box.py integrates on the grid (the radiative transfer equation to first
 order).  Measured in docs/NUMERICS.md ("Clouds: the two closure layouts"): on a uniform box both
 layouts are the same medium (within 0.03 % at 48×48, 64 samples); on a log-normal grid with
-biased ray marching, Scatter + Absorption loses extinction as the step grows (opacity −0.9 % at
+biased ray marching, the plain material loses extinction as the step grows (opacity −0.9 % at
 one voxel, −1.9 % at two) while Coefficients stays within 0.2 %, and with null scattering both
 agree with the integral.  Tiny renders: 24×24 pixels, 16 samples.
 """
@@ -46,7 +47,7 @@ def _material(box, layout, phase, medium):
     grid = tree.nodes.new("ShaderNodeAttribute")
     grid.attribute_type = "GEOMETRY"
     grid.attribute_name = materials.DENSITY_GRID
-    if layout == "scatter+absorption":
+    if layout == "plain":
         shader = materials._cloud_shader(tree, grid.outputs["Fac"], medium, phase, False, (0, 0, 0), 0.0)
     else:
         shader = materials._coefficients_shader(tree, grid.outputs["Fac"], medium, phase, False, (0, 0, 0), 0.0,
@@ -91,7 +92,7 @@ def test_both_layouts_render_a_uniform_box_as_its_single_scattering(box_scene, p
     radiance, opacity = cloud_box.single_scattering(grid, RESOLUTION, AZIMUTH_DEG, ALBEDO, p,
                                                     supersample=2, steps_per_voxel=2)
     assert opacity.sum() > 0.3 * RESOLUTION ** 2 * 0.5, "the box must fill a good part of the frame"
-    for layout in ("scatter+absorption", "coefficients"):
+    for layout in ("plain", "coefficients"):
         _material(box, layout, phase, _medium())
         image = _render(scene, folder / f"{layout}.exr")
         rendered = image[..., :3].mean(axis=-1).sum()
@@ -102,7 +103,7 @@ def test_both_layouts_render_a_uniform_box_as_its_single_scattering(box_scene, p
 def test_coefficients_keeps_the_extinction_of_a_patchy_grid_at_the_field_step(box_scene):
     """A log-normal grid (σ_ln = 1) stepped by 2 voxels, as field clouds are at the preview
     level: the Coefficients closure (what camera rays of a hazed cloud see) keeps the opacity
-    within 0.6 % and the radiance within 1.5 % of the integral (Scatter + Absorption: −1.9 %
+    within 0.6 % and the radiance within 1.5 % of the integral (the plain material: −1.9 %
     opacity, measured in docs/NUMERICS.md)."""
     grid = cloud_box.density(0.005, log_sigma=1.0)
     scene, box, folder = _setup(box_scene, grid, "patchy")
