@@ -9,7 +9,7 @@ opacity tests/cloud_box.py integrates on the grid (the radiative transfer equati
 order).  Measured in docs/NUMERICS.md ("Clouds: the two closure layouts"): on a uniform box both
 layouts are the same medium (within 0.03 % at 48×48, 64 samples); on a log-normal grid with
 biased ray marching, the plain material loses extinction as the step grows (opacity −0.9 % at
-one voxel, −1.9 % at two) while Coefficients stays within 0.2 %, and with null scattering both
+one voxel, −1.9 % at two) while Coefficients stays within 0.3 %, and with null scattering both
 agree with the integral.  Tiny renders: 24×24 pixels, 16 samples.
 """
 import bpy
