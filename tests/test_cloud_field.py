@@ -111,6 +111,45 @@ def test_power_law_sampler_matches_the_distribution_function():
         assert abs(np.mean(sizes <= x) - expected) < 0.005
 
 
+@settings(max_examples=20, deadline=None)
+@given(exponent=st.floats(1.1, 2.6), count=st.integers(1, 400), seed=st.integers(0, 2 ** 31))
+def test_stratified_sizes_put_one_draw_in_each_equal_probability_stratum(exponent, count, seed):
+    # Exactly k of the N sizes lie below the law's k/N quantile, for every k: the sample's
+    # distribution function is within 1/N of the law's everywhere.
+    lo, hi = 200.0, 2000.0
+    sizes = placement.power_law_sizes(np.random.default_rng(seed), count, lo, hi, exponent, stratified=True)
+    k = np.arange(count + 1)
+    quantiles = (lo ** (1 - exponent) + k / count * (hi ** (1 - exponent) - lo ** (1 - exponent))) ** (1 / (1 - exponent))
+    below = np.searchsorted(np.sort(sizes), quantiles)
+    assert np.array_equal(below[1:-1], k[1:-1])
+
+
+def test_stratified_sizes_recover_the_exponent_far_inside_the_fisher_error():
+    # Independent draws' maximum-likelihood b scatters by its Fisher error; stratified ones
+    # (one per equal-probability stratum) track the law: over 30 samples of 235 sizes
+    # (the benchmark field's count) the scatter is under a fifth of it, and independent
+    # draws' is not.
+    def scatter(stratified):
+        estimates = []
+        for seed in range(30):
+            rng = np.random.default_rng(seed)
+            sizes = placement.power_law_sizes(rng, 235, 200.0, 2000.0, 1.7, stratified=stratified)
+            b, se, _ = realism.power_law_exponent(sizes, 200.0, 2000.0)
+            estimates.append(b)
+        return float(np.std(estimates)), se
+    spread, se = scatter(True)
+    assert spread < 0.2 * se
+    spread, se = scatter(False)
+    assert spread > 0.5 * se
+
+
+def test_power_law_mean_area_is_the_second_moment():
+    rng = np.random.default_rng(4)
+    for b in (1.0, 1.7, 3.0):
+        sizes = placement.power_law_sizes(rng, 400000, 150.0, 2500.0, b)
+        assert placement.power_law_mean_area_m2(150.0, 2500.0, b) == pytest.approx(np.mean(sizes ** 2), rel=0.01)
+
+
 def test_coverage_of_independent_layers_multiplies_the_clear_sky():
     spec = FieldSpec(region_size_m=(5000.0, 5000.0), coverage=0.5,
                      types=(("cumulus", 2.0), ("altocumulus", 1.0), ("cirrus", 1.0)))

@@ -30,29 +30,57 @@ def within(value, bounds):
 # ----------------------------------------------------------------------------- cumulus
 
 
+SEEDS = (1, 2, 3, 4)
+"""The benchmark field is checked over these seeds: every claim holds for each of them."""
+
+
 @pytest.fixture(scope="module")
-def cumulus(tmp_path_factory):
-    # The benchmark field (bench/cloud_field.py, seed 1): 20 km × 20 km, coverage 0.3, about 240 clouds.
-    spec = FieldSpec(region_size_m=(20000.0, 20000.0), types=(("cumulus", 1.0),), coverage=0.3, seed=1)
-    return bake_and_measure(tmp_path_factory, spec, 40.0, "cumulus")
+def cumulus_fields(tmp_path_factory):
+    """The benchmark field (bench/cloud_field.py): 20 km × 20 km, coverage 0.3, about 235
+    clouds, baked at 40 m, once per seed and module (about 25 CPU s a seed)."""
+    baked = {}
+
+    def get(seed):
+        if seed not in baked:
+            spec = FieldSpec(region_size_m=(20000.0, 20000.0), types=(("cumulus", 1.0),), coverage=0.3, seed=seed)
+            baked[seed] = bake_and_measure(tmp_path_factory, spec, 40.0, f"cumulus-{seed}")
+        return baked[seed]
+    return get
 
 
-@pytest.mark.parametrize("fixture, asked", [("cumulus", 0.3), ("congestus", 0.25)])
-def test_cumulus_field_has_the_coverage_asked_for(request, fixture, asked):
-    _, _, measured = request.getfixturevalue(fixture)
-    assert abs(measured["coverage"] - asked) <= 0.03
+@pytest.fixture(scope="module")
+def cumulus(cumulus_fields):
+    return cumulus_fields(SEEDS[0])
 
 
-def test_cumulus_field_area_perimeter_dimension_is_lovejoys(cumulus):
-    _, _, measured = cumulus
+@pytest.mark.parametrize("seed", SEEDS)
+def test_cumulus_field_has_the_coverage_asked_for(cumulus_fields, seed):
+    _, _, measured = cumulus_fields(seed)
+    assert abs(measured["coverage"] - 0.3) <= 0.03
+
+
+def test_congestus_field_has_the_coverage_asked_for(congestus):
+    _, _, measured = congestus
+    assert abs(measured["coverage"] - 0.25) <= 0.03
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_cumulus_field_area_perimeter_dimension_is_lovejoys(cumulus_fields, seed):
+    _, _, measured = cumulus_fields(seed)
     assert measured["fractal_dimension_clouds"] > 100
     assert within(measured["fractal_dimension"], LOVEJOY_D), measured["fractal_dimension"]
 
 
-def test_cumulus_field_size_distribution_has_the_requested_exponent(cumulus):
-    _, _, measured = cumulus
+@pytest.mark.parametrize("seed", SEEDS)
+def test_cumulus_field_size_distribution_has_the_requested_exponent(cumulus_fields, seed):
+    field, _, measured = cumulus_fields(seed)
     assert measured["size_exponent_clouds"] > 100
     assert abs(measured["size_exponent"] - 1.7) <= 0.15, measured["size_exponent"]
+    # The sizes drawn follow the law far more closely than independent draws would (their
+    # maximum-likelihood b scatters by its Fisher error, about 0.10 for 235 clouds): the
+    # generator draws one size per equal-probability stratum.
+    drawn, drawn_se, count = realism.power_law_exponent([c.size_m for c in field.clouds], 200.0, 2000.0)
+    assert count == len(field.clouds) and abs(drawn - 1.7) <= 0.2 * drawn_se, (drawn, drawn_se)
 
 
 def test_cumulus_clouds_do_not_overlap_seen_from_below(cumulus):

@@ -52,9 +52,20 @@ BASE_JITTER_M = 25.0
 cumulus share one condensation level)."""
 
 
-def power_law_sizes(rng, count: int, size_min_m: float, size_max_m: float, exponent: float) -> np.ndarray:
-    """``count`` sizes from n(l) ∝ l^−b on [l_min, l_max] (inverse distribution function)."""
-    u = rng.random(count)
+def power_law_sizes(rng, count: int, size_min_m: float, size_max_m: float, exponent: float,
+                    stratified: bool = False) -> np.ndarray:
+    """``count`` sizes from n(l) ∝ l^−b on [l_min, l_max] (inverse distribution function).
+
+    ``stratified``: one draw in each of ``count`` equal-probability strata, u_i = (i + v_i)/count
+    with v_i ~ U(0, 1), in a random order (stratified sampling, Cochran 1977, *Sampling
+    Techniques*, 3rd ed., ch. 5; McKay, Beckman & Conover 1979, Technometrics 21, 239–245, for
+    one variable): every draw is still from the law, but the sample's distribution function
+    is within 1/count of the law's everywhere, so the sizes of one field follow it far more
+    closely than independent draws (whose maximum-likelihood b scatters by its Fisher error)."""
+    if stratified:
+        u = (rng.permutation(count) + rng.random(count)) / max(count, 1)
+    else:
+        u = rng.random(count)
     if size_min_m == size_max_m:
         return np.full(count, size_min_m)
     if abs(exponent - 1.0) < 1e-12:
@@ -62,6 +73,21 @@ def power_law_sizes(rng, count: int, size_min_m: float, size_max_m: float, expon
     a = size_min_m ** (1.0 - exponent)
     c = size_max_m ** (1.0 - exponent)
     return (a + u * (c - a)) ** (1.0 / (1.0 - exponent))
+
+
+def log_power_integral(exponent: float, size_min_m: float, size_max_m: float) -> float:
+    """log ∫ l^−b dl over [l_min, l_max] (l_min < l_max)."""
+    if abs(exponent - 1.0) < 1e-9:
+        return math.log(math.log(size_max_m / size_min_m))
+    return math.log(abs((size_max_m ** (1.0 - exponent) - size_min_m ** (1.0 - exponent)) / (1.0 - exponent)))
+
+
+def power_law_mean_area_m2(size_min_m: float, size_max_m: float, exponent: float) -> float:
+    """E[l²] under n(l) ∝ l^−b on [l_min, l_max]: ∫ l^(2−b) dl / ∫ l^−b dl."""
+    if size_min_m == size_max_m:
+        return size_min_m ** 2
+    return math.exp(log_power_integral(exponent - 2.0, size_min_m, size_max_m)
+                    - log_power_integral(exponent, size_min_m, size_max_m))
 
 
 class _DiscGrid:
@@ -132,19 +158,19 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
     drawn_count = [0]
 
     def draw(name, need_area):
+        """Stratified sizes (:func:`power_law_sizes`) whose expected area is ``need_area``:
+        N = round(need_area / E[l²]) of them."""
         lo, hi = spec.size_range_m(name)
-        drawn, total = [], 0.0
-        while total < need_area:
-            size = float(power_law_sizes(rng, 1, lo, hi, spec.size_exponent)[0])
-            if total + size * size > need_area and (total + size * size - need_area) > (need_area - total):
-                break
-            drawn.append((size, name, cloud_seed(spec.seed, 500000 + drawn_count[0])))
+        count = int(round(need_area / power_law_mean_area_m2(lo, hi, spec.size_exponent)))
+        if drawn_count[0] + count > MAX_CLOUDS:
+            raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
+                             f"clouds of {name}; raise size_min_m or lower the coverage")
+        sizes = power_law_sizes(rng, count, lo, hi, spec.size_exponent, stratified=True)
+        drawn = []
+        for size in sizes:
+            drawn.append((float(size), name, cloud_seed(spec.seed, 500000 + drawn_count[0])))
             drawn_count[0] += 1
-            total += size * size
-            if drawn_count[0] > MAX_CLOUDS:
-                raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
-                                 f"clouds of {name}; raise size_min_m or lower the coverage")
-        return drawn, total
+        return drawn, float(np.sum(sizes ** 2))
 
     measured_clusters = {}
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import cloud_types, columns
+from .placement import log_power_integral
 
 
 @dataclass
@@ -82,13 +83,6 @@ def area_perimeter_dimension(stats: MaskStatistics, min_cells: int = 10):
     return 2.0 * float(slope), 2.0 * se, n
 
 
-def _log_z(b, lo, hi):
-    """log ∫_lo^hi l^−b dl."""
-    if abs(b - 1.0) < 1e-9:
-        return math.log(math.log(hi / lo))
-    return math.log(abs((hi ** (1.0 - b) - lo ** (1.0 - b)) / (1.0 - b)))
-
-
 def power_law_exponent(sizes_m, size_min_m: float, size_max_m: float):
     """(b, standard error, clouds used): maximum likelihood of n(l) ∝ l^−b on [lo, hi]."""
     from scipy.optimize import minimize_scalar
@@ -100,7 +94,7 @@ def power_law_exponent(sizes_m, size_min_m: float, size_max_m: float):
     mean_log = float(np.log(sizes).mean())
 
     def negative_log_likelihood(b):
-        return n * (b * mean_log + _log_z(b, size_min_m, size_max_m))
+        return n * (b * mean_log + log_power_integral(b, size_min_m, size_max_m))
 
     b = float(minimize_scalar(negative_log_likelihood, bounds=(0.05, 6.0), method="bounded",
                               options={"xatol": 1e-6}).x)
