@@ -14,8 +14,8 @@ observations, and one Volume per cloud against merged grids in Cycles.
    resident memory (ru_maxrss) is its own.
 2. **Realism.**  The same field for each seed of ``--seeds``, baked at 40 m everywhere (no
    culling), measured from the grids (kernels/clouds/realism.py): coverage, the area–perimeter
-   dimension D (Lovejoy 1982: 1.35), the size exponent b (asked 1.7), and per type σt, τ and
-   the base's flatness; then a stratocumulus deck, an altocumulus layer and a cirrus field.
+   dimension D (Lovejoy 1982: 1.35), the size exponent b (asked 1.7; also that of the sizes
+   drawn, before the bake), and per type σt, τ and the base's flatness; then a stratocumulus deck, an altocumulus layer and a cirrus field.
 3. **Per-cloud vs merged** (bpy, same run): the preview bake's volumes as one Volume object per
    cloud, as merged grids (one per voxel size and medium) and as merged grids split by 5° of
    camera azimuth (what the add-on uses: one aerial-perspective slice each), each rendered at 480×300 with
@@ -115,6 +115,9 @@ def worker_realism(seed, kind):
         result = realism.field_realism(field, out, voxel)
     result["clouds"] = len(field.clouds)
     result["coverage_asked"] = spec.coverage
+    if "size_exponent" in result:   # the sizes drawn, before any bake: what the grids should recover
+        result["size_exponent_drawn"] = realism.power_law_exponent(
+            [c.size_m for c in field.clouds], *spec.size_range_m(spec.types[0][0]))[0]
     return result
 
 
@@ -255,8 +258,9 @@ def main(argv=None) -> int:
     print()
     print("## Realism (baked grids against observations)")
     print()
-    print("| field | seed | clouds | coverage (asked) | D (1.30–1.40) | size exponent b (1.7 ± 0.15) |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| field | seed | clouds | coverage (asked) | D (1.30–1.40) | size exponent b (1.7 ± 0.15) | "
+          "b of the sizes drawn |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     per_type = {}
     for kind in ("cumulus", "stratocumulus", "altocumulus", "cirrus"):
         for seed in args.seeds if kind == "cumulus" else args.seeds[:1]:
@@ -264,7 +268,9 @@ def main(argv=None) -> int:
             b = f"{r['size_exponent']:.2f} ± {r['size_exponent_se']:.2f}" if "size_exponent" in r else "—"
             d = (f"{r['fractal_dimension']:.3f} ± {r['fractal_dimension_se']:.3f}"
                  if r["fractal_dimension"] == r["fractal_dimension"] else "—")
-            print(f"| {kind} | {seed} | {r['clouds']} | {r['coverage']:.3f} ({r['coverage_asked']}) | {d} | {b} |")
+            drawn = f"{r['size_exponent_drawn']:.3f}" if "size_exponent_drawn" in r else "—"
+            print(f"| {kind} | {seed} | {r['clouds']} | {r['coverage']:.3f} ({r['coverage_asked']}) | {d} | {b} | "
+                  f"{drawn} |")
             sys.stdout.flush()
             for name, t in r["types"].items():
                 per_type.setdefault(name, t)

@@ -62,8 +62,15 @@ hexagonal crystals is not modelled.
 area–perimeter relation P ∝ A^(1/2) has D = 1, where clouds show D ≈ 1.35 (Lovejoy 1982,
 Science 216, 185–187).  Bigger cumulus are clusters of turrets and thermals, so a field
 cumulus is built as one: about six clouds of 0.45 its size on its rim, each with its own
-rim, down to the field's smallest size.  The numbers are the ones that reproduce Lovejoy's
-D in ``bench/cloud_field.py`` (docs/NUMERICS.md, "Cloud fields").
+rim, down to the field's smallest size.  The count and the ratio give the outline its
+lobes; how deeply the satellites overlap their parent sets how sharply the lobes stand out,
+and so how fast the perimeter grows with the area.  No observation fixes that overlap, so
+it is the one number set to Lovejoy's D: measured on the 20 km benchmark field baked at
+40 m (``bench/cloud_field.py``, seeds 1–2), footprints overlapping by 0.2 of a satellite's
+radius give D = 1.306, 0.15 gives 1.352 and 0.1 gives 1.369 (0.1 also breaks more
+satellites off as separate small clouds, 23 of at least 10 cells against 7); more or
+smaller satellites (8 of 0.45, 8 of 0.4) or bigger ones (0.5) leave D at 1.29–1.31
+(docs/NUMERICS.md, "Cloud fields").
 
 ``cumulus`` (no species) is the family: a field of it picks the species from each cloud's
 size, humilis below 700 m, mediocris to 1600 m and congestus above (bigger cumulus are
@@ -118,7 +125,7 @@ class CloudType:
     wind_aligned: bool = False
     satellites: float = 0.0
     satellite_ratio: float = 0.45
-    satellite_overlap: float = 0.2
+    satellite_overlap: float = 0.15
     may_overlap: bool = False
 
 
