@@ -115,7 +115,7 @@ def worker_realism(seed, kind):
         result = realism.field_realism(field, out, voxel)
     result["clouds"] = len(field.clouds)
     result["coverage_asked"] = spec.coverage
-    if "size_exponent" in result:   # the sizes drawn, before any bake: what the grids should recover
+    if result.get("size_exponent") == result.get("size_exponent"):   # (not NaN) the sizes drawn, before the bake
         result["size_exponent_drawn"] = realism.power_law_exponent(
             [c.size_m for c in field.clouds], *spec.size_range_m(spec.types[0][0]))[0]
     return result
@@ -265,7 +265,7 @@ def main(argv=None) -> int:
     for kind in ("cumulus", "stratocumulus", "altocumulus", "cirrus"):
         for seed in args.seeds if kind == "cumulus" else args.seeds[:1]:
             r = run_worker("realism", seed, kind)
-            b = f"{r['size_exponent']:.2f} ± {r['size_exponent_se']:.2f}" if "size_exponent" in r else "—"
+            b = f"{r['size_exponent']:.2f} ± {r['size_exponent_se']:.2f}" if "size_exponent_drawn" in r else "—"
             d = (f"{r['fractal_dimension']:.3f} ± {r['fractal_dimension_se']:.3f}"
                  if r["fractal_dimension"] == r["fractal_dimension"] else "—")
             drawn = f"{r['size_exponent_drawn']:.3f}" if "size_exponent_drawn" in r else "—"
