@@ -7,7 +7,9 @@ clustering, and the freely overlapping thin ice of cirrus.
 l = (l_min^(1−b) + u·(l_max^(1−b) − l_min^(1−b)))^(1/(1−b)) (l = l_min·(l_max/l_min)^u for
 b = 1).  A type's share c_t·A of the region takes N = round(c_t·A / E[l²]) clouds, E[l²] =
 ∫ l^(2−b) dl / ∫ l^−b dl over the range, and their u are stratified: one in each of the N
-equal-probability strata, u_i = (i + v_i)/N in a random order (:func:`power_law_sizes`).
+equal-probability strata, u_i = (i + v_i)/N in a random order (:func:`power_law_sizes`);
+independent draws then follow while each brings the total area closer to c_t·A (none or a
+few: the strata's area is within a few per cent of N·E[l²]).
 Each size is still a draw from the law, but the field's sizes follow it to within 1/N in
 distribution: the maximum-likelihood b of the sizes drawn is within 0.01 of b in every seed
 of the 20 km benchmark field, where N ≈ 235 independent draws would scatter by their Fisher
@@ -165,19 +167,31 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
     drawn_count = [0]
 
     def draw(name, need_area):
-        """Stratified sizes (:func:`power_law_sizes`) whose expected area is ``need_area``:
-        N = round(need_area / E[l²]) of them."""
+        """Stratified sizes (:func:`power_law_sizes`) whose expected area is ``need_area``,
+        N = round(need_area / E[l²]) of them, then independent ones while they bring the
+        total closer to ``need_area`` (what the strata leave over or under, and the last
+        clouds of a small region, where N may be 0)."""
         lo, hi = spec.size_range_m(name)
         count = int(round(need_area / power_law_mean_area_m2(lo, hi, spec.size_exponent)))
         if drawn_count[0] + count > MAX_CLOUDS:
             raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
                              f"clouds of {name}; raise size_min_m or lower the coverage")
-        sizes = power_law_sizes(rng, count, lo, hi, spec.size_exponent, stratified=True)
+        sizes = list(power_law_sizes(rng, count, lo, hi, spec.size_exponent, stratified=True))
+        total = float(np.sum(np.square(sizes)))
+        while total < need_area:
+            size = float(power_law_sizes(rng, 1, lo, hi, spec.size_exponent)[0])
+            if total + size * size - need_area > need_area - total:
+                break
+            sizes.append(size)
+            total += size * size
         drawn = []
         for size in sizes:
             drawn.append((float(size), name, cloud_seed(spec.seed, 500000 + drawn_count[0])))
             drawn_count[0] += 1
-        return drawn, float(np.sum(sizes ** 2))
+            if drawn_count[0] > MAX_CLOUDS:
+                raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
+                                 f"clouds of {name}; raise size_min_m or lower the coverage")
+        return drawn, total
 
     measured_clusters = {}
 
