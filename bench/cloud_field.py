@@ -115,7 +115,7 @@ def worker_realism(seed, kind):
         result = realism.field_realism(field, out, voxel)
     result["clouds"] = len(field.clouds)
     result["coverage_asked"] = spec.coverage
-    if result.get("size_exponent") == result.get("size_exponent"):   # (not NaN) the sizes drawn, before the bake
+    if math.isfinite(result.get("size_exponent", math.nan)):   # the sizes drawn, before the bake
         result["size_exponent_drawn"] = realism.power_law_exponent(
             [c.size_m for c in field.clouds], *spec.size_range_m(spec.types[0][0]))[0]
     return result

@@ -8,8 +8,8 @@ l = (l_min^(1−b) + u·(l_max^(1−b) − l_min^(1−b)))^(1/(1−b)) (l = l_mi
 b = 1).  A type's share c_t·A of the region takes N = round(c_t·A / E[l²]) clouds, E[l²] =
 ∫ l^(2−b) dl / ∫ l^−b dl over the range, and their u are stratified: one in each of the N
 equal-probability strata, u_i = (i + v_i)/N in a random order (:func:`power_law_sizes`);
-independent draws then follow while each brings the total area closer to c_t·A (none or a
-few: the strata's area is within a few per cent of N·E[l²]).
+their area is within a few per cent of c_t·A.  Where N is 0 (a small region, or what drops
+left), independent draws follow while each brings the area closer to c_t·A.
 Each size is still a draw from the law, but the field's sizes follow it to within 1/N in
 distribution: the maximum-likelihood b of the sizes drawn is within 0.01 of b in every seed
 of the 20 km benchmark field, where N ≈ 235 independent draws would scatter by their Fisher
@@ -168,9 +168,10 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
 
     def draw(name, need_area):
         """Stratified sizes (:func:`power_law_sizes`) whose expected area is ``need_area``,
-        N = round(need_area / E[l²]) of them, then independent ones while they bring the
-        total closer to ``need_area`` (what the strata leave over or under, and the last
-        clouds of a small region, where N may be 0)."""
+        N = round(need_area / E[l²]) of them; where N is 0 (under half a mean cloud: a small
+        region, or what is left after drops), independent ones while each brings the total
+        closer to ``need_area``.  (After N > 0 strata no more are added: that rule takes
+        the clouds that fit, the small ones, and would steepen the sizes.)"""
         lo, hi = spec.size_range_m(name)
         count = int(round(need_area / power_law_mean_area_m2(lo, hi, spec.size_exponent)))
         if drawn_count[0] + count > MAX_CLOUDS:
@@ -178,7 +179,7 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
                              f"clouds of {name}; raise size_min_m or lower the coverage")
         sizes = list(power_law_sizes(rng, count, lo, hi, spec.size_exponent, stratified=True))
         total = float(np.sum(np.square(sizes)))
-        while total < need_area:
+        while count == 0 and total < need_area:
             size = float(power_law_sizes(rng, 1, lo, hi, spec.size_exponent)[0])
             if total + size * size - need_area > need_area - total:
                 break
