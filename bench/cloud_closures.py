@@ -35,18 +35,10 @@ LAYOUTS = ("plain", "coefficients", "principled", "mix4")
 
 def _material(box, layout, phase, medium):
     materials = addon_module("skyaddon.clouds.materials")
-    tree = box.data.materials[0].node_tree
-    tree.nodes.clear()
-    output = tree.nodes.new("ShaderNodeOutputMaterial")
-    grid = tree.nodes.new("ShaderNodeAttribute")
-    grid.attribute_type = "GEOMETRY"
-    grid.attribute_name = materials.DENSITY_GRID
-    density = grid.outputs["Fac"]
-    if layout == "plain":
-        shader = materials._cloud_shader(tree, density, medium, phase, False, (0, 0, 0), 0.0)
-    elif layout == "coefficients":
-        shader = materials._coefficients_shader(tree, density, medium, phase, False, (0, 0, 0), 0.0, None, None)
-    elif layout == "principled":
+    tree, output, density = cloud_box.box_material(box, materials, layout, phase, medium)
+    if layout in ("plain", "coefficients"):
+        return
+    if layout == "principled":
         node = tree.nodes.new("ShaderNodeVolumePrincipled")
         node.inputs["Color"].default_value = (medium.albedo,) * 3 + (1.0,)
         node.inputs["Density"].default_value = 1.0

@@ -117,6 +117,31 @@ def build_scene(bpy, scene, grid, folder, resolution, azimuth_deg):
     return box
 
 
+def box_material(box, materials, layout, phase, medium):
+    """Empty the box's material and give it the add-on's cloud closures; returns (node tree,
+    Material Output node, the density grid's socket).
+
+    ``materials`` is the add-on's skyaddon.clouds.materials module.  ``layout`` "plain" links
+    its ``_cloud_shader`` (Volume Scatter + Volume Absorption with the Mie phase, a Principled
+    Volume with HG), "coefficients" its ``_coefficients_shader`` (one Volume Coefficients
+    closure), to the output; any other layout leaves the output unlinked for the caller."""
+    tree = box.data.materials[0].node_tree
+    tree.nodes.clear()
+    output = tree.nodes.new("ShaderNodeOutputMaterial")
+    grid = tree.nodes.new("ShaderNodeAttribute")
+    grid.attribute_type = "GEOMETRY"
+    grid.attribute_name = materials.DENSITY_GRID
+    density = grid.outputs["Fac"]
+    shader = None
+    if layout == "plain":
+        shader = materials._cloud_shader(tree, density, medium, phase, False, (0, 0, 0), 0.0)
+    elif layout == "coefficients":
+        shader = materials._coefficients_shader(tree, density, medium, phase, False, (0, 0, 0), 0.0, None, None)
+    if shader is not None:
+        tree.links.new(shader, output.inputs["Volume"])
+    return tree, output, density
+
+
 def medium_of(cloud_medium, albedo, diameter_um, g):
     """A copy of the kernel's CloudMedium with the test's albedo, droplet size and HG g."""
     return dataclasses.replace(cloud_medium, albedo=albedo, droplet_diameter_um=diameter_um, phase_g=g)

@@ -40,19 +40,7 @@ def _render(scene, path):
 
 
 def _material(box, layout, phase, medium):
-    materials = addon_module("skyaddon.clouds.materials")
-    tree = box.data.materials[0].node_tree
-    tree.nodes.clear()
-    output = tree.nodes.new("ShaderNodeOutputMaterial")
-    grid = tree.nodes.new("ShaderNodeAttribute")
-    grid.attribute_type = "GEOMETRY"
-    grid.attribute_name = materials.DENSITY_GRID
-    if layout == "plain":
-        shader = materials._cloud_shader(tree, grid.outputs["Fac"], medium, phase, False, (0, 0, 0), 0.0)
-    else:
-        shader = materials._coefficients_shader(tree, grid.outputs["Fac"], medium, phase, False, (0, 0, 0), 0.0,
-                                                None, None)
-    tree.links.new(shader, output.inputs["Volume"])
+    cloud_box.box_material(box, addon_module("skyaddon.clouds.materials"), layout, phase, medium)
 
 
 @pytest.fixture(scope="module")
