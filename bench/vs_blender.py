@@ -433,21 +433,21 @@ in our format (with our ASTM sun and 233 K ozone cross-sections, since Blender d
 four point samples). Nothing is fitted to Blender. The Monte Carlo reference
 (tests/reference/monte_carlo.py, independent, spectral) on the same atmosphere arbitrates:
 
-- **Blender's sky is darker than ours, most in the low sky**: 10–11 % at 0–2° elevation,
-  6–9 % at 2–5°, 2–9 % from 5° to 40°, 0–6 % above 60° (least above 60° for suns from 15°
-  up); the 5° sun is 5–10 % darker in every band.
-- **The reference supports ours wherever the two differ**: ours / MC is 0.974–1.012 in every
+- **Blender's sky is darker than ours, most in the low sky**: 10–12 % at 0–2° elevation,
+  6–10 % at 2–5°, 2–10 % from 5° to 40°, 0.5–6 % above 60° (least above 60° for suns from 15°
+  up); the 5° sun is 6–10 % darker in every band.
+- **The reference supports ours wherever the two differ**: ours / MC is 0.976–1.013 in every
   band for every sun (the reference's standard error 0.2–1.9 %, 12 000 paths per direction),
   while Blender / MC is 0.86–0.90 at 0–2°, 0.92–0.97 at 2–5° and 0.92–1.01 above. For this
   atmosphere Blender's low sky is 10–14 % too dark, and for a 5° sun its sky above 2° is 5–8 %
   too dark.
-- **With the sun on the horizon** ours / MC is now 0.974–1.008 in every band (0.988 ± 1.3 % at
+- **With the sun on the horizon** ours / MC is now 0.976–1.011 in every band (0.993 ± 1.3 % at
   0–2°), where before the low-sun fix of the tables' sun coordinate (docs/NUMERICS.md) it was
   1.11 at 0–2° and 1.03–1.06 from 20° to 50°. Blender / MC is 0.86 at 0–2° and 0.96–0.99 above
-  2°: within 1–4 % of the reference above 2° (ours within 0–3 %), ours the closer in every band.
-  Re-run with tables of 31 view zeniths × 17 azimuths and 6 orders (instead of 25 × 13 and 8),
-  every ratio here moved by ≤ 0.001.
-- Colour: the two differ by up to 0.053 in x and 0.060 in y at the horizon with the sun at
+  2°: within 1–4 % of the reference above 2° (ours within 0–3 %), ours as close or closer in every band.
+  With today's tables (48 sun offsets instead of 28, the gather on (32 + 6) × 17 rays) ours /
+  MC moved by ≤ 0.005, toward 1 in the low sky of the 0° and 5° suns (0.988 → 0.993 at 0–2°).
+- Colour: the two differ by up to 0.052 in x and 0.059 in y at the horizon with the sun at
   0°, 0.01–0.024 in the low sky otherwise and ≤ 0.011 in the 80–90° band.
 - What the reference cannot separate: Blender's value comes from its 4-wavelength spectral
   fit, its point-sampled sun (19 % below the ASTM table at 430 nm, a Fraunhofer line), its
