@@ -254,7 +254,7 @@ def test_spectral_ground_albedo():
     red = np.where(WAVELENGTHS > 600, 0.6, 0.3)
     reddened = ms.tables(dataclasses.replace(optics, ground_albedo_spectrum=red), SMALL_ACCURATE, lut)
     # Each wavelength is its own transport problem: the blue stays (to within the lookups'
-    # wavelength-mean scale, interpolated in log between nodes, ms_grid.normalise: ≤ 1.5 %
+    # wavelength-mean scale, interpolated in log between nodes, ms_accurate.scale_of: ≤ 1.5 %
     # measured; doubling the albedo everywhere raises it by 44-76 % in total), the red ground sends
     # more light back up, part of which the sky returns (ground-sky-ground bounces).
     blue, red_ = WAVELENGTHS < 600, WAVELENGTHS > 600

@@ -29,8 +29,7 @@ energy of a forward peak (aerosol g ≈ 0.8) that falls between nodes.  The matr
 only on the phases and the grid, not on wavelengths, and are cached.  They depend on the
 azimuths only through φ − φ′, so the product is done per azimuthal Fourier mode
 (:class:`PhaseOperator`): 5 CPU s of dense products per 32-wavelength table (28 sun offsets)
-became ≈ 2
-(docs/BENCHMARKS.md).
+became ≈ 2 CPU s (docs/BENCHMARKS.md).
 """
 import collections
 import dataclasses
@@ -56,7 +55,7 @@ class AccurateTables:
 
     grid: ms_grid.Grid
     wavelengths_nm: np.ndarray
-    scattering_ms: np.ndarray      # C_ms/g (S, n_r, n_θ, n_φ, n_s, W), normalised (ms_grid.normalise)
+    scattering_ms: np.ndarray      # C_ms/g (S, n_r, n_θ, n_φ, n_s, W), normalised (scale_of)
     log_scale: np.ndarray          # log g (n_r, n_s), g in W·m⁻²·sr⁻¹·nm⁻¹
     ground_irradiance: np.ndarray  # E_sky (n_s, W), W·m⁻²·nm⁻¹, at the ground's sun zenith nodes (grid.sun_zenith_rad[0])
     order_norms: np.ndarray        # (orders, W): L1 norm of each order's C (orders 2, 3, ...)
@@ -208,8 +207,9 @@ def column_sums(grid, operator, radiance):
 
 
 def scale_of(sums, operator):
-    """The tables' scale g (n_r, n_s) of :func:`kernels.sky.ms_grid.normalise` (the mean over
-    species, θ, φ and wavelengths, floored at 1e-300) from :func:`column_sums`."""
+    """The tables' scale g (n_r, n_s): the mean of C over species, θ, φ and wavelengths at each
+    (altitude, u) node, floored at 1e-300, from :func:`column_sums` (the tables are stored as
+    C/g with log g, since C falls by orders of magnitude into the Earth's shadow)."""
     species, _, n_theta, n_phi = operator.row_scale.shape
     return np.maximum(sums.sum(axis=2) / (species * n_theta * n_phi * sums.shape[2]), 1e-300)
 

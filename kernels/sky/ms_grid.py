@@ -247,13 +247,6 @@ def interpolate(table, located):
     return out
 
 
-def normalise(tables):
-    """(tables / g, log g) with g (n_r, n_s) the mean of ``tables`` (S, n_r, n_θ, n_φ, n_s, W)
-    over species, directions and wavelengths at each (altitude, u) node (floored at 1e-300)."""
-    scale = np.maximum(tables.mean(axis=(0, 2, 3, 5)), 1e-300)
-    return tables / scale[None, :, None, None, :, None], np.log(scale)
-
-
 def interpolate_scale(log_scale, located):
     """exp of the bilinear lookup (x_h, u) of ``log_scale`` (n_r, n_s) at located points (...,)."""
     (ir, wr), (js, ws), _, _ = located

@@ -44,7 +44,7 @@ class Source:
     lut: object = None                         # ColumnLUT (sun)
     phases: tuple = ()                         # per scattering species (sun)
     tables: np.ndarray = None                  # (S, n_r, n_θ, n_φ, n_s, W) normalised (table)
-    table_log_scale: np.ndarray = None         # (n_r, n_s) log of their scale (ms_grid.normalise)
+    table_log_scale: np.ndarray = None         # (n_r, n_s) log of their scale (ms_accurate.scale_of)
     grid: object = None                        # ms_grid.Grid (table)
     psi: np.ndarray = None                     # (n_h, n_μs, W) (psi)
     ground_nodes_rad: np.ndarray = None        # (n_g,) increasing sun zenith at the ground of the ground table
@@ -84,7 +84,7 @@ def psi_lookup(psi, thickness_m, altitude_m, mu_s):
 
 def ground_log(irradiance):
     """log E floored at 1e-300: the ground table is interpolated in log (it falls by orders of
-    magnitude into the Earth's shadow, as the scattering tables do, ms_grid.normalise)."""
+    magnitude into the Earth's shadow, as the scattering tables do, ms_accurate.scale_of)."""
     return np.log(np.maximum(irradiance, 1e-300))
 
 

@@ -89,7 +89,7 @@ typedef struct {
     const double *g, *phase_tables;
     int phase_stride;
     const double *tables; /* (Sc, n_r, n_v, n_a, n_s, W), normalised */
-    const double *log_scale; /* (n_r, n_s): log of the tables' scale (ms_grid.normalise) */
+    const double *log_scale; /* (n_r, n_s): log of the tables' scale (ms_accurate.scale_of) */
     int n_r, n_s, n_v, n_a;
     const double *sun_nodes; /* (n_s) increasing offsets u = theta_s - theta_h(r), radians */
     const double *view_nodes; /* (n_v) increasing view zenith angles, radians (crowded at the horizon) */
