@@ -15,7 +15,8 @@ observations, and one Volume per cloud against merged grids in Cycles.
 2. **Realism.**  The same field for each seed of ``--seeds``, baked at 40 m everywhere (no
    culling), measured from the grids (kernels/clouds/realism.py): coverage, the area–perimeter
    dimension D (Lovejoy 1982: 1.35), the size exponent b (asked 1.7; also that of the sizes
-   drawn, before the bake), and per type σt, τ and the base's flatness; then a stratocumulus deck, an altocumulus layer and a cirrus field.
+   drawn, before the bake), and per type σt, τ and the base's flatness; then a stratocumulus
+   deck, an altocumulus layer and a cirrus field.
 3. **Per-cloud vs merged** (bpy, same run): the preview bake's volumes as one Volume object per
    cloud, as merged grids (one per voxel size and medium) and as merged grids split by 5° of
    camera azimuth (what the add-on uses: one aerial-perspective slice each), each rendered at 480×300 with

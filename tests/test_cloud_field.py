@@ -261,3 +261,12 @@ def test_an_unreachable_coverage_is_refused_with_what_was_reached():
     with pytest.raises(ValueError, match=r"^coverage: 0\.9 cannot be reached without overlaps"):
         generate_field(FieldSpec(region_size_m=(4000.0, 4000.0), coverage=0.9, size_min_m=300.0,
                                  size_max_m=600.0))
+
+
+def test_a_field_of_too_many_clouds_is_refused_before_they_are_drawn():
+    # 0.9 of 50 km × 50 km in clouds of 50-60 m is about 7e5 clouds: refused up front, naming
+    # the coverage and the limit, before any size is drawn.
+    spec = FieldSpec(region_size_m=(50000.0, 50000.0), types=(("cumulus", 1.0),), coverage=0.9,
+                     size_min_m=50.0, size_max_m=60.0, seed=1)
+    with pytest.raises(ValueError, match=f"coverage: 0.9 of this region needs more than {placement.MAX_CLOUDS} clouds"):
+        generate_field(spec)

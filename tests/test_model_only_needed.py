@@ -274,7 +274,9 @@ def test_sky_tolerance_picks_measured_settings_and_stays_within_it(addon, tolera
     default = next(r for r in combined if (r["wavelengths"], r["view_steps"], r["table"], r["multiple_scattering"],
                                            r["orders"]) == (32, 32, "default", "accurate",
                                                             quality_model.DEFAULT_ORDERS))
-    if default["relative_max"] <= tolerance / 2:        # (at 5 % the defaults' 8 % is over the budget)
+    # The sky gets half the tolerance (the choice above); at 0.05 that budget is 2.5 %, under the
+    # defaults' measured 8.3 %, so the chooser must pick finer, dearer settings there.
+    if default["relative_max"] <= tolerance / 2:
         assert choice["seconds"] <= default["seconds_c"]
     if tolerance >= 0.1:
         assert choice["seconds"] < default["seconds_c"]

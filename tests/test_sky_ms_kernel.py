@@ -215,7 +215,7 @@ def test_phase_product_per_azimuthal_mode_is_the_dense_product(azimuth):
 
 
 def test_small_pages_restores_numpy_advice():
-    # The pinned NumPy (requirements.txt, and Blender 5.0's own) has the switch; without it
+    # The pinned NumPy (requirements.txt) has the switch; without it
     # small_pages would silently do nothing and a new atmosphere's tables would take up to
     # twice as long (docs/BENCHMARKS.md), so its absence is a failure, not a skip.
     setter = pages._madvise_hugepage_setter()

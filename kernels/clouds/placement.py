@@ -173,10 +173,13 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
         closer to ``need_area``.  (After N > 0 strata no more are added: that rule takes
         the clouds that fit, the small ones, and would steepen the sizes.)"""
         lo, hi = spec.size_range_m(name)
+
+        def refuse_over(clouds):      # before the sizes are drawn, and after the independent ones
+            if clouds > MAX_CLOUDS:
+                raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
+                                 f"clouds of {name}; raise size_min_m or lower the coverage")
         count = int(round(need_area / power_law_mean_area_m2(lo, hi, spec.size_exponent)))
-        if drawn_count[0] + count > MAX_CLOUDS:
-            raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
-                             f"clouds of {name}; raise size_min_m or lower the coverage")
+        refuse_over(drawn_count[0] + count)
         sizes = list(power_law_sizes(rng, count, lo, hi, spec.size_exponent, stratified=True))
         total = float(np.sum(np.square(sizes)))
         while count == 0 and total < need_area:
@@ -185,13 +188,9 @@ def scattered_layer(spec, layer_names, targets, rng, start_index):
                 break
             sizes.append(size)
             total += size * size
-        drawn = []
-        for size in sizes:
-            drawn.append((float(size), name, cloud_seed(spec.seed, 500000 + drawn_count[0])))
-            drawn_count[0] += 1
-            if drawn_count[0] > MAX_CLOUDS:
-                raise ValueError(f"coverage: {spec.coverage:g} of this region needs more than {MAX_CLOUDS} "
-                                 f"clouds of {name}; raise size_min_m or lower the coverage")
+        refuse_over(drawn_count[0] + len(sizes))
+        drawn = [(float(size), name, cloud_seed(spec.seed, 500000 + drawn_count[0] + k)) for k, size in enumerate(sizes)]
+        drawn_count[0] += len(drawn)
         return drawn, total
 
     measured_clusters = {}
