@@ -388,6 +388,10 @@ def main():
     parser.add_argument("--sun-offsets", type=int, default=None,
                         help="--speed: the accurate tables with this many sun-offset nodes (default: the default)")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats: must be >= 1, got {args.repeats}")
+    if args.sun_offsets is not None and args.sun_offsets < 2:
+        parser.error(f"--sun-offsets: must be >= 2, got {args.sun_offsets}")
     header()
     os.makedirs(OUT, exist_ok=True)
     for name, enabled, function in (("speed", args.speed, lambda: speed(args.repeats, args.sun_offsets)),
