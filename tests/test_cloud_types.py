@@ -30,7 +30,7 @@ def within(value, bounds):
 # ----------------------------------------------------------------------------- cumulus
 
 
-SEEDS = (1, 2, 3, 4)
+SEEDS = (1, 2, 3, 4, 5, 6)
 """The benchmark field is checked over these seeds: every claim holds for each of them."""
 
 
