@@ -11,6 +11,10 @@ figure is the render's CPU time (user + system, all Cycles threads, ``getrusage`
 shared machine the wall time measures the others' load.  Beside it the image's statistics
 (display-referred PNG, 0-1): the mean of the upper half (the clouds and the sky) and, against
 the first variant, the mean absolute difference and the difference of the upper means.
+(Before 2026-12-24 the rows were taken bottom-up, so the "upper mean" of the figures measured
+with it until then, in docs/BENCHMARKS.md, is the image's lower half: the horizon's clouds, the
+skyline and its reflection.)  ``rows-sky`` and ``rows-lower`` render only the upper or the
+lower half of the frame, to see where the time goes.
 """
 import argparse
 import json
@@ -196,6 +200,29 @@ def _aerial_setup_slices(bpy):
     _addon("skyaddon.clouds.materials").apply_cloud_render_settings(bpy.context.scene)
 
 
+def _border(y_min, y_max):
+    def change(bpy):
+        """Render only the rows between y_min and y_max (fractions of the height, 0 = bottom)."""
+        render = bpy.context.scene.render
+        render.use_border, render.use_crop_to_border = True, False
+        render.border_min_x, render.border_max_x = 0.0, 1.0
+        render.border_min_y, render.border_max_y = y_min, y_max
+    return change
+
+
+def _jitter(bpy):
+    """Each field volume moved by its own fraction (0.1-0.9) of a voxel along each axis, so
+    that no two volumes' boundary faces lie in one plane."""
+    import random
+    generator = random.Random(1)
+    for obj in _field_volumes(bpy):
+        grids = obj.data.grids
+        grids.load()
+        voxel = min(abs(grids[0].matrix_object[i][i]) for i in range(3))
+        for axis in range(3):
+            obj.location[axis] += voxel * generator.uniform(0.1, 0.9)
+
+
 def _field_step(voxels):
     def change(bpy):
         """Each field volume's own step size, ``voxels`` of its grid (as field_step_rate sets)."""
@@ -241,6 +268,16 @@ VARIANTS = {
     "step-rate-2": _set("cycles.volume_step_rate", 2.0),
     "step-rate-4": _set("cycles.volume_step_rate", 4.0),
     "max-steps-128": _set("cycles.volume_max_steps", 128),
+    "max-steps-64": _set("cycles.volume_max_steps", 64),
+    "max-steps-256": _set("cycles.volume_max_steps", 256),
+    "max-steps-512": _set("cycles.volume_max_steps", 512),
+    "max-steps-2048": _set("cycles.volume_max_steps", 2048),
+    "max-steps-16": _set("cycles.volume_max_steps", 16),
+    "max-steps-4": _set("cycles.volume_max_steps", 4),
+    "rows-sky": _border(0.5, 1.0),
+    "jitter": _jitter,
+    "max-steps-1024": _set("cycles.volume_max_steps", 1024),
+    "rows-lower": _border(0.0, 0.5),
     "precision-half": _precision("HALF"),
     "compositor-off": _set("render.use_compositing", False),
     "denoise-off": _set("cycles.use_denoising", False),
@@ -282,7 +319,7 @@ def worker(blend, variant, png, width, height, samples, threads):
     import numpy as np
     pixels = np.empty(w * h * 4, dtype=np.float32)
     image.pixels.foreach_get(pixels)
-    np.save(png + ".npy", pixels.reshape(h, w, 4)[:, :, :3])
+    np.save(png + ".npy", pixels.reshape(h, w, 4)[::-1, :, :3])     # Blender's rows run bottom-up
     return dict(variant=variant, wall_s=seconds, cpu_s=cpu, volumes_shown=shown,
                 peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
 

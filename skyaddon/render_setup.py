@@ -6,7 +6,8 @@ render settings.  Both functions take a :class:`.quality.QualityPreset` (load it
   (``keep_file_size``), with ``width``/``height`` overrides; it also records the level in
   ``scene.skyaddon.quality``.  Run it before Bake Sky: an *Auto* sky texture is sized from
   the camera and this resolution.
-* :func:`apply_quality` — samples, bounces, denoising, clamps, volume integrator, view
+* :func:`apply_quality` — samples, bounces, denoising, clamps, volume integrator and the
+  step cap the scene's volumes need (:mod:`.clouds.steps`, which a bake also updates), view
   transform, and the clouds' clipping and material mode; run it after Bake Sky, because
   the clamps follow the film exposure the sky bake sets;
 * :func:`apply_device` — the Cycles device (CPU, or the GPU the pipeline found);
@@ -23,7 +24,7 @@ default is 0 as well).
 import bpy
 
 from . import convert, properties
-from .clouds import apply_cloud_render_settings
+from .clouds import apply_cloud_render_settings, apply_volume_max_steps
 from .quality import QualityPreset
 
 
@@ -131,6 +132,7 @@ def apply_quality(scene, preset, *, emissive_preview=False, has_clouds=None, res
     # The clouds' render clipping and material mode follow the quality level too.
     clouds_updated = apply_cloud_render_settings(
         scene, volume_clipping=preset.volume_clipping, emissive=emissive_preview)
+    max_steps = apply_volume_max_steps(scene)
 
     _record_level(scene, preset)
     if hasattr(scene, "skyaddon"):
@@ -156,6 +158,7 @@ def apply_quality(scene, preset, *, emissive_preview=False, has_clouds=None, res
         "sky_texture_width": preset.sky_texture_width,
         "volume_biased": bool(cycles.volume_biased),
         "volume_step_rate": float(cycles.volume_step_rate),
+        "volume_max_steps": int(max_steps),
         "expected_render_time_s": preset.expected_render_time_s,
         "expected_rms_error": preset.expected_rms_error,
     }

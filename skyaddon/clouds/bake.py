@@ -1,9 +1,11 @@
 """Bake Clouds: every proxy → ``kernels.clouds.bake_cloud`` (cached by content hash in
 ``cache_dir("clouds")``) → the Volume object "<name> Volume" with a cloud material.
 
-The Volume sits at identity transform and unit scale, with its render space World: the
-grid's voxels are already in metres, and Cycles would scale an Object-space volume's
-density with the object (Blender manual, Volume properties → Render → Space).  The
+The Volume sits at unit scale, with its render space World: the grid's voxels are already in
+metres, and Cycles would scale an Object-space volume's density with the object (Blender
+manual, Volume properties → Render → Space).  Its transform is the identity, or a shift of a
+few decimetres that keeps its boundary faces out of its neighbours' planes
+(``kernels.clouds.separation``), for every cloud Volume of the scene, fields' included.  The
 metaball stays as the editable proxy, hidden in renders.  A proxy's voxel size is its
 explicit one or, with Auto Voxel Size, the size at which a voxel covers about one pixel
 (:func:`effective_voxel_size_m`).
@@ -18,11 +20,13 @@ import mathutils
 
 from ...kernels import clouds as cloud_kernel
 from ...kernels import artefacts, common
+from ...kernels.clouds import separation
 from .. import paths, properties, scene_fit
 from ..aerial.state import cloud_haze
 from .fields import bake_and_apply_fields, cloud_fields
 from .grids import check_grids_load
-from .materials import MATERIAL_ROLE, VOLUME_ROLE, _build_material, _sky_lighting
+from .materials import FIELD_VOLUME_ROLE, MATERIAL_ROLE, VOLUME_ROLE, _build_material, _sky_lighting
+from .steps import apply_volume_max_steps
 from .proxies import _clouds_collection, _update_matrices, cloud_description, cloud_proxies
 
 
@@ -145,9 +149,35 @@ def bake_and_apply_clouds(context_or_scene, progress=None):
             if progress is not None:
                 progress(share + (1.0 - share) * fraction, message)
         results.extend(bake_and_apply_fields(context_or_scene, progress=field_progress))
+    _separate_volumes(scene, results)
+    apply_volume_max_steps(scene, only_if_ours=True)      # the new grids' sizes and steps
     if progress is not None and (proxies or fields):
         progress(1.0, "clouds baked")
     return results
+
+
+def _separate_volumes(scene, results):
+    """Shift the scene's cloud Volumes (hero and field ones, in name order) apart so that no
+    two neighbours share a boundary plane (``kernels.clouds.separation``); ``results`` are the
+    bakes' reports, which give each Volume's box and voxel size."""
+    boxes = {}
+    for result in results:
+        name, low, high = result.get("volume_object"), result.get("bounds_min_m"), result.get("bounds_max_m")
+        if name is None or low is None or high is None:
+            continue            # an empty cloud: no voxels, no boundary
+        box = boxes.setdefault(name, [list(low), list(high), float(result["voxel_size_m"])])
+        box[0] = [min(a, b) for a, b in zip(box[0], low)]
+        box[1] = [max(a, b) for a, b in zip(box[1], high)]
+    names = sorted(n for n in boxes if n in scene.objects)
+    if not names:
+        return
+    shifts = separation.boundary_shifts([boxes[n][0] for n in names], [boxes[n][1] for n in names],
+                                        [boxes[n][2] for n in names])
+    for name, shift in zip(names, shifts):
+        matrix = mathutils.Matrix.Translation((shift, shift, shift))
+        obj = scene.objects[name]
+        if obj.matrix_world != matrix:
+            obj.matrix_world = matrix
 
 
 def remove_orphan_volumes(scene):
