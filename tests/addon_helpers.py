@@ -142,3 +142,11 @@ def read_image_file(path):
         return np.asarray(image.read_image("float"), dtype=np.float32)
     finally:
         image.close()
+
+
+def render_image(scene, path):
+    """Render ``scene`` to the file ``path`` (in the scene's file format) and return its pixels
+    as float32 (H, W, C), rows top-down."""
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True, scene=scene.name)
+    return read_image_file(path)

@@ -19,7 +19,7 @@ import pytest
 pytestmark = [pytest.mark.blender, pytest.mark.render]
 
 import cloud_box  # noqa: E402
-from addon_helpers import addon_module, enable_addon, reset_scene  # noqa: E402
+from addon_helpers import addon_module, enable_addon, render_image, reset_scene  # noqa: E402
 
 RESOLUTION = 24
 SAMPLES = 16
@@ -30,13 +30,7 @@ G = 0.85
 
 
 def _render(scene, path):
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    pixels = np.empty(RESOLUTION * RESOLUTION * 4, dtype=np.float32)
-    image.pixels.foreach_get(pixels)
-    bpy.data.images.remove(image)
-    return pixels.reshape(RESOLUTION, RESOLUTION, 4)[::-1].astype(np.float64)   # rows top-down
+    return render_image(scene, path).astype(np.float64)
 
 
 def _material(box, layout, phase, medium):

@@ -16,19 +16,9 @@ import pytest
 pytestmark = [pytest.mark.blender, pytest.mark.render]
 
 import cloud_box  # noqa: E402
-from addon_helpers import addon_module, enable_addon, reset_scene  # noqa: E402
+from addon_helpers import addon_module, enable_addon, render_image, reset_scene  # noqa: E402
 
 RESOLUTION = 24
-
-
-def _render(scene, path):
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    pixels = np.empty(RESOLUTION * RESOLUTION * 4, dtype=np.float32)
-    image.pixels.foreach_get(pixels)
-    bpy.data.images.remove(image)
-    return pixels.reshape(RESOLUTION, RESOLUTION, 4)
 
 
 @pytest.fixture(scope="module")
@@ -85,13 +75,13 @@ def test_the_cap_from_the_scene_stretches_no_segment(box_scene, steps, case):
     scene, box, folder = box_scene
     _change(scene, box, case)
     cap = steps.apply_volume_max_steps(scene)
-    capped = _render(scene, folder / f"{case}-cap.exr")
+    capped = render_image(scene, folder / f"{case}-cap.exr")
     scene.cycles.volume_max_steps = steps.MAX_STEPS
-    largest = _render(scene, folder / f"{case}-largest.exr")
+    largest = render_image(scene, folder / f"{case}-largest.exr")
     assert capped.max() > 0.0 and capped[..., 3].mean() > 0.2, "the box must fill the frame"
     assert np.array_equal(capped, largest), np.abs(capped - largest).max()
     scene.cycles.volume_max_steps = max(2, cap // 3)
-    stretched = _render(scene, folder / f"{case}-stretched.exr")
+    stretched = render_image(scene, folder / f"{case}-stretched.exr")
     assert not np.array_equal(stretched, largest), "a third of the cap must stretch the diagonal's segments"
 
 

@@ -3,9 +3,10 @@
 Cycles wraps each Volume object in a mesh of its active voxel tiles and tracks which volumes a
 ray is inside (its volume stack) by counting the boundary faces it crosses.  When two volumes
 have a face in the same plane where they touch or overlap, a ray crosses both at the same
-distance, and one of the two crossings can be lost: the ray then marches a volume it already
-left (up to the step cap, to the next surface, at no visible gain) or misses one it entered
-(a hole with straight edges).  Cycles moves every volume by its own offset of at most 1 mm to
+distance, and one of the two crossings can be lost (our reading of what was measured on cloud
+fields, docs/NUMERICS.md, "Clouds: volume boundaries in Cycles"): the ray then marches a volume
+it already left (up to the step cap, to the next surface, at no visible gain) or misses one it
+entered (a hole with straight edges).  Cycles moves every volume by its own offset of at most 1 mm to
 avoid that (Blender source, intern/cycles/scene/object.cpp, ``Object::adjust_volume_tfm``),
 which float32 hit distances cannot resolve a few kilometres from the origin.  Every cloud this
 add-on bakes sits on the lattice of its voxel size anchored at the world origin (vdb_io), so
@@ -21,7 +22,7 @@ the bake's own resolution.  Neighbours are volumes whose boxes, grown by ``pad_v
 (the tiles Cycles adds around the active voxels), touch or overlap.
 
 Measured on the cumulus-field preview (docs/BENCHMARKS.md, "Cloud fields"): the render's CPU
-time halves and the straight-edged holes in the stratocumulus deck go.
+time halves, and the straight-edged bright patches in the stratocumulus deck go.
 
 Imports NumPy only.
 """
