@@ -70,12 +70,56 @@ def test_far_limit_skips_only_distant_clouds(field):
     assert near.counts["far"] > 0
 
 
-def test_automatic_voxels_are_about_one_pixel_at_the_nearest_point(field):
+def _in_view(camera, points):
+    """Which of ``points`` (n × 3) lie inside the camera's frustum, tested pixel by pixel: their
+    projection on the image plane within the frame."""
+    forward, up = np.asarray(camera.forward), np.asarray(camera.up)
+    right = np.cross(forward, up)
+    rel = points - np.asarray(camera.location_m)
+    depth = rel @ forward
+    half_x = math.tan(0.5 * camera.horizontal_fov_rad)
+    half_y = half_x * camera.resolution[1] / camera.resolution[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x, y = (rel @ right) / depth, (rel @ up) / depth
+    return (depth > 0) & (np.abs(x) <= half_x) & (np.abs(y) <= half_y)
+
+
+def test_the_nearest_point_in_view_against_a_fine_grid_of_the_box():
+    """distance_in_view against brute force: the box filled with a 48³ grid of points, those the
+    camera sees (projected inside the frame), the nearest of them.  Boxes overhead, beside,
+    straddling the frame's edges and in its middle."""
+    rng = np.random.default_rng(11)
+    camera = _camera()
+    checked = 0
+    for _ in range(80):
+        centre = np.array([-4500.0, 0.0, 2.0]) + rng.uniform([-2000, -3000, 100], [6000, 3000, 2500])
+        half = rng.uniform(100.0, 1500.0, 3)
+        lo, hi = centre - half, centre + half
+        axes = [np.linspace(lo[k], hi[k], 48) for k in range(3)]
+        points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        seen = points[_in_view(camera, points)]
+        computed = camera.distance_in_view(lo, hi)
+        if len(seen) == 0:
+            assert computed == math.inf or computed >= camera.distance_to_box(lo, hi)
+            continue
+        brute = float(np.linalg.norm(seen - np.asarray(camera.location_m), axis=1).min())
+        spacing = float(np.linalg.norm((hi - lo) / 47.0))
+        assert computed <= brute + 1e-6, (lo, hi, computed, brute)
+        assert computed >= brute - 3.0 * spacing, (lo, hi, computed, brute)
+        assert computed >= camera.distance_to_box(lo, hi) - 1e-6
+        checked += 1
+    assert checked > 40
+
+
+def test_automatic_voxels_are_about_one_pixel_at_the_nearest_point_in_view(field):
     camera = _camera()
     plan = plan_field_bake(field, camera=camera)
     for p in plan.clouds:
         lo, hi = cloud_box_m(p.cloud.description)
-        wanted = scene_needs.cloud_voxel_size_m(float(np.max(hi - lo)), camera.distance_to_box(lo, hi),
+        distance = camera.distance_in_view(lo, hi)
+        if not math.isfinite(distance):
+            distance = camera.distance_to_box(lo, hi)
+        wanted = scene_needs.cloud_voxel_size_m(float(np.max(hi - lo)), distance,
                                                 camera.horizontal_fov_rad, camera.resolution[0], min_voxels_across=8)
         # Rounded down to a power of √2: never coarser than a pixel, less than √2 finer.
         assert wanted / math.sqrt(2) - 1e-9 <= p.voxel_size_m <= wanted + 1e-9

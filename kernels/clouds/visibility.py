@@ -4,7 +4,8 @@ A :class:`PinholeCamera` (position, viewing direction, +Z up, horizontal field o
 render size) decides for each cloud's world box whether any of it can be in the image
 (:meth:`PinholeCamera.sees_box`: a box is culled only when all eight corners lie outside
 the same side plane of the view frustum or behind the eye, a conservative test that never
-culls a visible cloud) and how far its nearest point is (:meth:`PinholeCamera.distance_to_box`),
+culls a visible cloud), how far its nearest point is (:meth:`PinholeCamera.distance_to_box`,
+for the far limit) and how far its nearest point in view is (:meth:`PinholeCamera.distance_in_view`),
 from which :func:`kernels.scene_needs.cloud_voxel_size_m` gives voxels of about one pixel.
 No bpy: the add-on builds the camera from the scene's (``skyaddon`` reads Blender's
 camera), the CLI from ``--camera``.
@@ -114,11 +115,112 @@ class PinholeCamera:
         nearest = np.clip(eye, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
         return float(np.linalg.norm(nearest - eye))
 
+    def distance_in_view(self, lo, hi) -> float:
+        """Distance (m) from the eye to the nearest point of the box that lies inside the view
+        frustum (the four side planes and in front of the eye); ``inf`` when none does.
+
+        The box ∩ frustum is convex, so when the box's nearest point is not in the frustum the
+        nearest point of the intersection lies on one of the frustum's bounding planes, all of
+        which pass through the eye: for each, the box's section by the plane (a convex polygon)
+        is clipped by the other half-spaces and its nearest point to the eye found in the
+        plane."""
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        eye = np.asarray(self.location_m)
+        planes = [np.asarray(self._axes[0])] + [np.asarray(n) for n in self._plane_normals()]
+        nearest = np.clip(eye, lo, hi)
+        if all(float((nearest - eye) @ n) >= 0.0 for n in planes):
+            return float(np.linalg.norm(nearest - eye))
+        best = math.inf
+        for index, normal in enumerate(planes):
+            polygon = _box_section(lo - eye, hi - eye, normal)
+            for other, half in enumerate(planes):
+                if other != index and len(polygon):
+                    polygon = _clip(polygon, half)
+            if len(polygon):
+                best = min(best, _distance_to_origin(polygon, normal))
+        return best
+
     def voxel_size_m(self, lo, hi, pixels_per_voxel: float = 1.0,
                      min_voxels_across: int = FIELD_MIN_VOXELS_ACROSS) -> float:
-        """Voxel edge (m) of about ``pixels_per_voxel`` pixels at the box's nearest point
-        (:func:`kernels.scene_needs.cloud_voxel_size_m`)."""
+        """Voxel edge (m) of about ``pixels_per_voxel`` pixels at the nearest point of the box
+        the camera sees (:meth:`distance_in_view`; the box's nearest point if none is in view,
+        as for a cloud seen only in a reflection), :func:`kernels.scene_needs.cloud_voxel_size_m`."""
         extent = float(np.max(np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float)))
+        distance = self.distance_in_view(lo, hi)
+        if not math.isfinite(distance):
+            distance = self.distance_to_box(lo, hi)
         return scene_needs.cloud_voxel_size_m(
-            extent, self.distance_to_box(lo, hi), self.horizontal_fov_rad, self.resolution[0],
+            extent, distance, self.horizontal_fov_rad, self.resolution[0],
             pixels_per_voxel=pixels_per_voxel, min_voxels_across=min_voxels_across)
+
+
+_EDGES = [(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1]
+
+
+def _box_section(lo, hi, normal):
+    """The convex polygon (k × 3, ordered) where the plane through the origin with ``normal``
+    cuts the box [lo, hi]; empty when it misses."""
+    corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
+    side = corners @ normal
+    points = []
+    for a, b in _EDGES:
+        if (side[a] <= 0.0) != (side[b] <= 0.0):
+            t = side[a] / (side[a] - side[b])
+            points.append(corners[a] + t * (corners[b] - corners[a]))
+        elif side[a] == 0.0:
+            points.append(corners[a])
+    points.extend(corners[side == 0.0])
+    if len(points) < 3:
+        return np.zeros((0, 3))
+    points = np.unique(np.round(np.array(points), 9), axis=0)
+    if len(points) < 3:
+        return np.zeros((0, 3))
+    centre = points.mean(axis=0)
+    u = points[0] - centre
+    if not np.any(u):
+        u = points[1] - centre
+    u /= np.linalg.norm(u)
+    v = np.cross(normal / np.linalg.norm(normal), u)
+    angles = np.arctan2((points - centre) @ v, (points - centre) @ u)
+    return points[np.argsort(angles)]
+
+
+def _clip(polygon, normal):
+    """Sutherland–Hodgman: the part of the convex ``polygon`` where x·normal ≥ 0."""
+    out = []
+    n = len(polygon)
+    for i in range(n):
+        p, q = polygon[i], polygon[(i + 1) % n]
+        sp, sq = float(p @ normal), float(q @ normal)
+        if sp >= 0.0:
+            out.append(p)
+        if (sp >= 0.0) != (sq >= 0.0):
+            out.append(p + (sp / (sp - sq)) * (q - p))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+def _distance_to_origin(polygon, normal):
+    """Least distance from the origin, which lies in the polygon's plane, to the polygon."""
+    n = len(polygon)
+    if n == 1:
+        return float(np.linalg.norm(polygon[0]))
+    inside = True
+    sign = 0.0
+    for i in range(n):
+        cross = float(np.cross(polygon[i], polygon[(i + 1) % n]) @ normal)
+        if abs(cross) > 1e-12:
+            if sign == 0.0:
+                sign = math.copysign(1.0, cross)
+            elif math.copysign(1.0, cross) != sign:
+                inside = False
+                break
+    if inside and n >= 3:
+        return 0.0
+    best = math.inf
+    for i in range(n):
+        p, q = polygon[i], polygon[(i + 1) % n]
+        d = q - p
+        length2 = float(d @ d)
+        t = 0.0 if length2 == 0.0 else min(1.0, max(0.0, -float(p @ d) / length2))
+        best = min(best, float(np.linalg.norm(p + t * d)))
+    return best
