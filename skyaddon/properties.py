@@ -316,7 +316,7 @@ class SkyAddonFieldSettings(bpy.types.PropertyGroup):
                       description="Seed of the field: positions, sizes and every cloud's noise")
     voxel_size_auto: BoolProperty(
         name="Auto Voxel Size", default=True,
-        description="Each cloud's voxels about one pixel at its nearest point (four at the "
+        description="Each cloud's voxels about one pixel at its nearest point in view (four at the "
                     "preview quality level); clouds outside the camera's view are left out")
     voxel_size_m: FloatProperty(name="Voxel Size", default=40.0, min=ranges.VOXEL_SIZE_M[0],
                                 max=ranges.VOXEL_SIZE_M[1], unit="LENGTH",

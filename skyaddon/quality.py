@@ -47,7 +47,7 @@ class QualityPreset:
     sky_multiple_scattering: str     # "off", "fast" or "accurate" (kernels.sky.multiple_scattering)
     sky_multiple_scattering_orders: int  # highest scattering order of "accurate"
     volume_clipping: float           # Volume data render clipping (Cycles drops σt below it)
-    field_pixels_per_voxel: float    # cloud fields' automatic voxels: pixels per voxel edge at each cloud's nearest point
+    field_pixels_per_voxel: float    # cloud fields' automatic voxels: pixels per voxel edge at each cloud's nearest point in view
     field_step_rate: float           # cloud fields' ray-marching step in voxels (each field volume's step size)
     volume_biased: bool              # Cycles' biased ray marching instead of null scattering
     volume_step_rate: float          # ray-marching step = rate × voxel size (biased only)

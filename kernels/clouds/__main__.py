@@ -15,7 +15,7 @@ Prints the domain's voxels, the active voxels, the file size and the time.
 --field`` bakes it (:mod:`.field_bake`): one VDB per cloud under DIR/clouds/ (and merged
 grids with ``--mode merged``) plus DIR/index.json.  With ``--camera``/``--look-at`` the
 clouds outside the view or beyond ``--far`` are skipped and, without ``--voxel``, each
-cloud's voxels are about one pixel at its nearest point.
+cloud's voxels are about one pixel at its nearest point in view.
 
 Errors are one line ``python -m kernels.clouds: error: <option>: <reason>``; exit status 2
 for bad input (values, paths, bakes over their memory or time limit, refused before any

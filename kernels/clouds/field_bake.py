@@ -6,7 +6,7 @@
   view frustum is skipped ("outside"), one whose nearest point is beyond the far limit is
   skipped ("far");
 * **voxel size** — an explicit size for every cloud, or about one pixel at the cloud's
-  nearest point (``pixels_per_voxel``), at least 1/8 of its extent; automatic sizes are
+  nearest point in view (``pixels_per_voxel``; :meth:`.visibility.PinholeCamera.distance_in_view`), at least 1/8 of its extent; automatic sizes are
   rounded down to a power of √2 so that clouds share sizes (cache hits, mergeable grids);
 * **detail** — octaves of noise finer than two voxels are left out
   (:meth:`.description.NoiseSettings.band_limited`): they would only alias;
