@@ -11,7 +11,8 @@ Public API (the add-on codes against these names):
 * :class:`BakeTooLarge` — the MemoryError a bake over its memory limit raises.
 
 The density model is in :mod:`.field`, the noises in :mod:`.noise` and :mod:`.warp`,
-the sparse layout in :mod:`.bricks`; docs/NUMERICS.md ("Clouds") states every formula.
+the sparse layout in :mod:`.bricks`, the shifts that keep neighbouring volumes' boundary
+planes apart in :mod:`.separation`; docs/NUMERICS.md ("Clouds") states every formula.
 CLI: ``python -m kernels.clouds bake --preset cumulus-humilis --size 800 --voxel 8``.
 May import NumPy, openvdb (``kernels.openvdb_module``) and the rest of ``kernels``; never
 ``bpy`` or the add-on (``skyaddon``, ``operators``).

@@ -17,11 +17,13 @@ is :data:`PADDING_VOXELS` voxels on every side (Cycles' volume mesh wraps the ac
 with a margin).
 
 Capping at N changes no segment that lies inside a volume.  Measured on the cumulus-field
-preview (docs/BENCHMARKS.md, "Cloud fields"): its largest N is 125, and caps of 128, 256 and
-1024 (Cycles' default) render the same image, but the cap of 1024 costs 50 % more render
-time than 128, and 2048 twice as much: some segments run far outside every cloud and are
-marched to the cap whatever it is.  A world volume has no box (its segments run to
-infinity), so a scene with one keeps Cycles' default.
+preview (docs/BENCHMARKS.md, "Cloud fields"), with its volumes still on shared boundary
+planes: its largest N is 132, and caps of 128, 256 and 1024 (Cycles' default) render the same
+image, but the cap of 1024 cost 50 % more render time than 128, and 2048 twice as much: some
+segments ran far outside every cloud and were marched to the cap whatever it was.  The bake
+now shifts the volumes off each other's planes (``kernels.clouds.separation``), which removed
+those segments there; the cap bounds the cost of any left (a user's own volumes).  A world
+volume has no box (its segments run to infinity), so a scene with one keeps Cycles' default.
 
 Imports only ``bpy`` and ``mathutils``.
 """
