@@ -5,6 +5,7 @@ import json
 import math
 
 import bpy
+import mathutils
 import numpy as np
 import pytest
 
@@ -32,7 +33,6 @@ def _plane(size_x, size_y, location=(0.0, 0.0, 0.0)):
 
 
 def _camera(scene, location, look_at, lens=35.0):
-    import mathutils
     data = bpy.data.cameras.new("Camera")
     data.lens, data.sensor_width, data.sensor_fit, data.clip_end = lens, 36.0, "HORIZONTAL", 200000.0
     obj = bpy.data.objects.new("Camera", data)
@@ -131,6 +131,18 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
     for obj in volumes:
         expected = rate * voxel_of[obj["skyaddon_clouds"].split(",")[0]] if rate != 1.0 else 0.0
         assert obj.data.render.step_size == pytest.approx(expected, rel=1e-6)
+    # Neighbours kept off each other's boundary planes: each Volume moved along x, y and z by
+    # its shift (kernels.clouds.separation over the index's boxes, in name order), and Cycles'
+    # step cap set for the baked grids.
+    entries = {e["name"]: e for e in index["clouds"]}
+    ordered = sorted(volumes, key=lambda o: o.name)
+    boxes = [entries[o["skyaddon_clouds"].split(",")[0]] for o in ordered]
+    shifts = addon_module("kernels.clouds.separation").boundary_shifts(
+        [b["bounds_min_m"] for b in boxes], [b["bounds_max_m"] for b in boxes], [b["voxel_size_m"] for b in boxes])
+    assert shifts.max() > 0.0, "this field's clouds have neighbours"
+    for obj, shift in zip(ordered, shifts):
+        assert np.allclose(np.asarray(obj.matrix_world), np.asarray(mathutils.Matrix.Translation((shift,) * 3))), (obj.name, shift)
+    assert scene.cycles.volume_max_steps == scene["skyaddon_volume_max_steps"] < 1024
     assert clouds.field_status(field, scene) == "BAKED"
 
     # Make Editable: the nearest cloud becomes a metaball holding the same elements.
