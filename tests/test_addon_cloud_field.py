@@ -141,7 +141,8 @@ def test_bake_culls_the_view_rebakes_only_what_changed_and_make_editable(tmp_pat
         [b["bounds_min_m"] for b in boxes], [b["bounds_max_m"] for b in boxes], [b["voxel_size_m"] for b in boxes])
     assert shifts.max() > 0.0, "this field's clouds have neighbours"
     for obj, shift in zip(ordered, shifts):
-        assert np.allclose(np.asarray(obj.matrix_world), np.asarray(mathutils.Matrix.Translation((shift,) * 3))), (obj.name, shift)
+        expected = np.asarray(mathutils.Matrix.Translation((shift,) * 3))
+        assert np.allclose(np.asarray(obj.matrix_world), expected), (obj.name, shift)
     assert scene.cycles.volume_max_steps == scene["skyaddon_volume_max_steps"] < 1024
     assert clouds.field_status(field, scene) == "BAKED"
 

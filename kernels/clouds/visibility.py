@@ -137,7 +137,7 @@ class PinholeCamera:
                 if other != index and len(polygon):
                     polygon = _clip(polygon, half)
             if len(polygon):
-                best = min(best, _distance_to_origin(polygon, normal))
+                best = min(best, _distance_to_origin(polygon))
         return best
 
     def voxel_size_m(self, lo, hi, pixels_per_voxel: float = 1.0,
@@ -199,23 +199,12 @@ def _clip(polygon, normal):
     return np.array(out) if out else np.zeros((0, 3))
 
 
-def _distance_to_origin(polygon, normal):
-    """Least distance from the origin, which lies in the polygon's plane, to the polygon."""
+def _distance_to_origin(polygon):
+    """Least distance from the origin, which lies in the polygon's plane outside it (the eye is
+    outside the box whenever this is asked), to the polygon's edges."""
     n = len(polygon)
     if n == 1:
         return float(np.linalg.norm(polygon[0]))
-    inside = True
-    sign = 0.0
-    for i in range(n):
-        cross = float(np.cross(polygon[i], polygon[(i + 1) % n]) @ normal)
-        if abs(cross) > 1e-12:
-            if sign == 0.0:
-                sign = math.copysign(1.0, cross)
-            elif math.copysign(1.0, cross) != sign:
-                inside = False
-                break
-    if inside and n >= 3:
-        return 0.0
     best = math.inf
     for i in range(n):
         p, q = polygon[i], polygon[(i + 1) % n]

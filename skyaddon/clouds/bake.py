@@ -25,7 +25,7 @@ from .. import paths, properties, scene_fit
 from ..aerial.state import cloud_haze
 from .fields import bake_and_apply_fields, cloud_fields
 from .grids import check_grids_load
-from .materials import FIELD_VOLUME_ROLE, MATERIAL_ROLE, VOLUME_ROLE, _build_material, _sky_lighting
+from .materials import MATERIAL_ROLE, VOLUME_ROLE, _build_material, _sky_lighting
 from .steps import apply_volume_max_steps
 from .proxies import _clouds_collection, _update_matrices, cloud_description, cloud_proxies
 

@@ -13,8 +13,9 @@ steps, where the step is the one Cycles computes (intern/cycles/scene/object.cpp
 ``Object::compute_volume_step_size``): the volume's own step size or else its smallest
 voxel edge in world space (1/10 of the mean box edge for a procedural mesh volume), times
 the smallest step rate of its volume materials, times the scene's step rate.  The padding
-is :data:`PADDING_VOXELS` voxels on every side (Cycles' volume mesh wraps the active voxels
-with a margin).
+is ``kernels.clouds.separation.PAD_VOXELS`` voxels on every side (Cycles' volume mesh wraps
+the active voxels with a margin; tests/test_volume_steps.py renders a box along its diagonal
+bit-identical to the largest cap).
 
 Capping at N changes no segment that lies inside a volume.  Measured on the cumulus-field
 preview (docs/BENCHMARKS.md, "Cloud fields"), with its volumes still on shared boundary
@@ -25,17 +26,17 @@ now shifts the volumes off each other's planes (``kernels.clouds.separation``), 
 those segments there; the cap bounds the cost of any left (a user's own volumes).  A world
 volume has no box (its segments run to infinity), so a scene with one keeps Cycles' default.
 
-Imports only ``bpy`` and ``mathutils``.
+Imports ``bpy``, ``mathutils`` and ``kernels.clouds.separation`` (the padding).
 """
 import math
 
 import bpy
 import mathutils
 
+from ...kernels.clouds.separation import PAD_VOXELS
+
 CYCLES_DEFAULT = 1024
 """Cycles' own ``volume_max_steps``, kept where no bound can be computed (a world volume)."""
-PADDING_VOXELS = 4.0
-"""Voxels of margin on every side of a grid's active bounds, for Cycles' volume mesh."""
 MARGIN = 1.1
 """Safety factor on the computed bound."""
 MIN_STEPS = 16
@@ -122,7 +123,7 @@ def volume_steps_needed(scene):
         step, voxel = _volume_step_and_voxel(obj, matrix, low, high)
         if step is None:
             continue
-        length = (high - low).length + 2.0 * math.sqrt(3.0) * PADDING_VOXELS * voxel
+        length = (high - low).length + 2.0 * math.sqrt(3.0) * PAD_VOXELS * voxel
         needed = max(needed, length / (step * rate * scene_rate))
     return needed
 
